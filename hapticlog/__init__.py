@@ -1,0 +1,1 @@
+"""hapticlog: few-shot force-based motions from demonstration."""

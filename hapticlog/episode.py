@@ -1,0 +1,87 @@
+"""The in-memory episode every part of hapticlog exchanges, and the dataset schema it maps to.
+
+One episode is a run of 100 Hz frames: the wrench measured by the wrist F/T sensor, the measured
+end-effector position and the commanded one, and the phase of each frame. Exploration episodes are
+400 frames (200 `press` + 200 `lateral`); demonstration episodes are 2400 (exploration, then 2000
+`wipe`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+FPS = 100
+PRESS_FRAMES = 200
+LATERAL_FRAMES = 200
+EXPLORATION_FRAMES = PRESS_FRAMES + LATERAL_FRAMES
+WIPE_FRAMES = 2000
+DEMO_FRAMES = EXPLORATION_FRAMES + WIPE_FRAMES
+
+PHASES = ("press", "lateral", "wipe")
+WRENCH_NAMES = ("fx", "fy", "fz", "tx", "ty", "tz")
+POSITION_NAMES = ("x", "y", "z")
+
+FORCE_KEY = "observation.force"
+STATE_KEY = "observation.state"
+ACTION_KEY = "action"
+
+# LeRobot feature spec for every hapticlog dataset (exploration, demonstration, replay).
+FEATURES = {
+    FORCE_KEY: {"dtype": "float32", "shape": (6,), "names": list(WRENCH_NAMES)},
+    STATE_KEY: {"dtype": "float32", "shape": (3,), "names": list(POSITION_NAMES)},
+    ACTION_KEY: {"dtype": "float32", "shape": (3,), "names": list(POSITION_NAMES)},
+}
+
+
+@dataclasses.dataclass
+class Episode:
+    force: np.ndarray  # (T, 6) N and N·m, sensor frame (see docs/simulation.md)
+    state: np.ndarray  # (T, 3) measured end-effector position, m, world frame
+    action: np.ndarray  # (T, 3) commanded end-effector position, m, world frame
+    phase: np.ndarray  # (T,) int index into PHASES
+
+    def __post_init__(self) -> None:
+        self.force = np.ascontiguousarray(self.force, dtype=np.float32)
+        self.state = np.ascontiguousarray(self.state, dtype=np.float32)
+        self.action = np.ascontiguousarray(self.action, dtype=np.float32)
+        self.phase = np.ascontiguousarray(self.phase, dtype=np.int64)
+        n = len(self.force)
+        shapes = {"force": (n, 6), "state": (n, 3), "action": (n, 3), "phase": (n,)}
+        for field, shape in shapes.items():
+            got = getattr(self, field).shape
+            if got != shape:
+                raise ValueError(f"episode {field} has shape {got}, expected {shape}")
+        if n == 0:
+            raise ValueError("episode has no frames")
+        for field in ("force", "state", "action"):
+            if not np.isfinite(getattr(self, field)).all():
+                raise ValueError(f"episode {field} contains NaN or inf")
+        if self.phase.min() < 0 or self.phase.max() >= len(PHASES):
+            raise ValueError(f"episode phase indices must be in [0, {len(PHASES)})")
+
+    def __len__(self) -> int:
+        return len(self.force)
+
+    @property
+    def tasks(self) -> list[str]:
+        return [PHASES[i] for i in self.phase]
+
+    def slice(self, start: int, stop: int) -> Episode:
+        return Episode(
+            self.force[start:stop], self.state[start:stop], self.action[start:stop], self.phase[start:stop]
+        )
+
+    @staticmethod
+    def concat(parts: list[Episode]) -> Episode:
+        return Episode(
+            np.concatenate([p.force for p in parts]),
+            np.concatenate([p.state for p in parts]),
+            np.concatenate([p.action for p in parts]),
+            np.concatenate([p.phase for p in parts]),
+        )
+
+
+def exploration_phases() -> np.ndarray:
+    return np.repeat([PHASES.index("press"), PHASES.index("lateral")], [PRESS_FRAMES, LATERAL_FRAMES])

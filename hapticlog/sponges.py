@@ -1,0 +1,153 @@
+"""Sponge properties: the paper's random ranges, the named 4 x 3 demonstration grid, parsing.
+
+A sponge is three PyBullet contact parameters on the sponge link: contact stiffness (N/m),
+lateral friction and spinning friction coefficients. The labels travel with the data in
+`meta/sponges.jsonl` for evaluation only; no policy ever sees them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable
+
+import numpy as np
+
+# The paper's ranges (Sec. IV-C-1).
+STIFFNESS_RANGE = (80.0, 1000.0)
+LATERAL_FRICTION_RANGE = (0.2, 8.0)
+SPINNING_FRICTION_RANGE = (0.0, 4.0)
+
+# Grid levels, softest and smoothest first. Stiffness is log-spaced over most of the range (a
+# human feels stiffness as a ratio, and the contact force at a given press depth scales with k);
+# friction levels are log-spaced too, with the spinning coefficient a fixed fraction of the lateral
+# one, as for a real sponge surface whose roughness drives both.
+STIFFNESS_LEVELS = (100.0, 200.0, 400.0, 800.0)
+LATERAL_FRICTION_LEVELS = (0.4, 1.2, 3.6)
+SPINNING_PER_LATERAL = 0.25
+
+
+@dataclasses.dataclass(frozen=True)
+class Sponge:
+    stiffness: float
+    lateral_friction: float
+    spinning_friction: float
+    name: str | None = None
+
+    def __post_init__(self) -> None:
+        check_sponge_values(self.stiffness, self.lateral_friction, self.spinning_friction)
+
+    def to_json(self) -> dict:
+        out = {
+            "stiffness": float(self.stiffness),
+            "lateral_friction": float(self.lateral_friction),
+            "spinning_friction": float(self.spinning_friction),
+        }
+        if self.name is not None:
+            out["name"] = self.name
+        return out
+
+    @classmethod
+    def from_json(cls, d: dict) -> Sponge:
+        return cls(
+            stiffness=float(d["stiffness"]),
+            lateral_friction=float(d["lateral_friction"]),
+            spinning_friction=float(d["spinning_friction"]),
+            name=d.get("name"),
+        )
+
+    @property
+    def levels(self) -> tuple[int, int] | None:
+        """(stiffness level, friction level), 1-based, for a grid sponge; None otherwise."""
+        if self.name is None or self.name not in GRID:
+            return None
+        k, f = self.name.split("-")
+        return int(k[1:]), int(f[1:])
+
+
+def check_sponge_values(stiffness: float, lateral_friction: float, spinning_friction: float) -> None:
+    """Refuse non-finite or out-of-range values with one message naming the offender."""
+    for label, value, (lo, hi) in (
+        ("stiffness", stiffness, STIFFNESS_RANGE),
+        ("lateral_friction", lateral_friction, LATERAL_FRICTION_RANGE),
+        ("spinning_friction", spinning_friction, SPINNING_FRICTION_RANGE),
+    ):
+        if not math.isfinite(value) or not lo <= value <= hi:
+            raise ValueError(f"sponge {label}={value} is outside the supported range [{lo}, {hi}]")
+
+
+def _make_grid() -> dict[str, Sponge]:
+    grid = {}
+    for ki, k in enumerate(STIFFNESS_LEVELS, start=1):
+        for fi, mu in enumerate(LATERAL_FRICTION_LEVELS, start=1):
+            name = f"k{ki}-f{fi}"
+            grid[name] = Sponge(k, mu, mu * SPINNING_PER_LATERAL, name=name)
+    return grid
+
+
+GRID: dict[str, Sponge] = _make_grid()
+
+
+def random_sponge(seed: int, index: int) -> Sponge:
+    """The exploration sponge for episode `index` of a run seeded with `seed`.
+
+    Depends only on (seed, index), so a resumed or parallel run draws the same sponges as an
+    unbroken serial one. Stiffness and lateral friction are log-uniform: each spans more than an
+    order of magnitude, and uniform draws would put almost all sponges at the stiff, rough end
+    (80% of a uniform k draw is above 264 N/m). Spinning friction starts at 0, so it is uniform.
+    """
+    rng = np.random.default_rng([seed, index])
+    log_k = rng.uniform(math.log(STIFFNESS_RANGE[0]), math.log(STIFFNESS_RANGE[1]))
+    log_mu = rng.uniform(math.log(LATERAL_FRICTION_RANGE[0]), math.log(LATERAL_FRICTION_RANGE[1]))
+    spin = rng.uniform(*SPINNING_FRICTION_RANGE)
+    return Sponge(
+        stiffness=float(min(max(math.exp(log_k), STIFFNESS_RANGE[0]), STIFFNESS_RANGE[1])),
+        lateral_friction=float(
+            min(max(math.exp(log_mu), LATERAL_FRICTION_RANGE[0]), LATERAL_FRICTION_RANGE[1])
+        ),
+        spinning_friction=float(spin),
+    )
+
+
+def parse_sponges(spec: str) -> list[Sponge]:
+    """`all`, or a comma-separated list of grid names (`k1-f1,k4-f3`) and custom sponges written
+    `k=300:mu=1.5:spin=0.4` (spin optional, default a quarter of mu)."""
+    spec = spec.strip()
+    if spec == "all":
+        return list(GRID.values())
+    out: list[Sponge] = []
+    for item in filter(None, (s.strip() for s in spec.split(","))):
+        if item in GRID:
+            out.append(GRID[item])
+        elif "=" in item:
+            out.append(_parse_custom(item))
+        else:
+            raise ValueError(
+                f"unknown sponge {item!r}: use a grid name ({', '.join(GRID)}), 'all', "
+                "or custom values like k=300:mu=1.5:spin=0.4"
+            )
+    if not out:
+        raise ValueError("no sponge named")
+    return out
+
+
+def _parse_custom(item: str) -> Sponge:
+    fields = {}
+    for part in item.split(":"):
+        key, _, value = part.partition("=")
+        key = key.strip()
+        if key not in ("k", "mu", "spin", "name"):
+            raise ValueError(f"custom sponge {item!r}: unknown field {key!r} (use k, mu, spin, name)")
+        fields[key] = value.strip()
+    if "k" not in fields or "mu" not in fields:
+        raise ValueError(f"custom sponge {item!r}: needs at least k=... and mu=...")
+    try:
+        k, mu = float(fields["k"]), float(fields["mu"])
+        spin = float(fields["spin"]) if "spin" in fields else mu * SPINNING_PER_LATERAL
+    except ValueError as err:
+        raise ValueError(f"custom sponge {item!r}: {err}") from None
+    return Sponge(k, mu, spin, name=fields.get("name"))
+
+
+def names(sponges: Iterable[Sponge]) -> list[str]:
+    return [s.name or f"k={s.stiffness:g}:mu={s.lateral_friction:g}" for s in sponges]
