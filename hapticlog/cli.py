@@ -1,0 +1,58 @@
+"""`hapticlog` command line: one Typer app, one sub-module per concern under hapticlog.commands.
+
+Command modules import their heavy dependencies (torch, lerobot, pybullet) inside the command
+functions, so `hapticlog --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import typer
+
+app = typer.Typer(
+    name="hapticlog",
+    help="Few-shot learning of force-based motions from demonstration: record, train, replay, view.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+)
+
+# (module under hapticlog.commands, attribute, how it is mounted): a sub-app is mounted as a
+# group (`hapticlog record explore`), a function as a single command (`hapticlog view`).
+_COMMANDS = [
+    ("record", "app", "group:record"),
+    ("train", "app", "group:train"),
+    ("mcap", "import_app", "group:import"),
+    ("mcap", "export_app", "group:export"),
+    ("view", "view", "command:view"),
+    ("replay", "replay", "command:replay"),
+    ("experiment", "experiment", "command:experiment"),
+    ("experiment", "demo", "command:demo"),
+]
+
+
+def _mount() -> None:
+    for module_name, attr, how in _COMMANDS:
+        try:
+            module = importlib.import_module(f"hapticlog.commands.{module_name}")
+        except ModuleNotFoundError as err:
+            if err.name == f"hapticlog.commands.{module_name}":
+                continue  # that concern is not built yet
+            raise
+        target = getattr(module, attr)
+        kind, name = how.split(":")
+        if kind == "group":
+            app.add_typer(target, name=name)
+        else:
+            app.command(name=name)(target)
+
+
+_mount()
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""CLI command modules, one per concern; mounted by hapticlog.cli."""
