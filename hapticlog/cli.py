@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 
+import click
 import typer
 
 app = typer.Typer(
@@ -51,7 +52,22 @@ _mount()
 
 
 def main() -> None:
-    app()
+    """Entry point: user errors print as one line on stderr and exit with status 2, no traceback."""
+    import sys
+
+    from hapticlog.errors import HapticlogError
+
+    try:
+        app(standalone_mode=False)
+    except HapticlogError as err:
+        print(f"hapticlog: error: {err}", file=sys.stderr)
+        sys.exit(2)
+    except click.exceptions.Abort:
+        print("hapticlog: interrupted", file=sys.stderr)
+        sys.exit(130)
+    except click.exceptions.ClickException as err:
+        err.show()
+        sys.exit(err.exit_code)
 
 
 if __name__ == "__main__":
