@@ -1,1 +1,28 @@
-"""LeRobot policy plugin `haptic_lfd`."""
+"""LeRobot policy plugin `haptic_lfd` (Aoyama et al., few-shot force-based motions through a
+pre-trained haptic representation).
+
+Importing this package registers the config (`haptic_lfd`) with PreTrainedConfig and the
+processor steps with ProcessorStepRegistry; LeRobot's register_third_party_plugins() imports it.
+"""
+
+from .configuration_haptic_lfd import ACTION_KEY, FORCE_KEY, HapticLfdConfig, HapticLfdError
+from .modeling_haptic_lfd import HapticLfdPolicy, check_checkpoint_type
+from .processor_haptic_lfd import (
+    compute_stats,
+    design_butterworth,
+    filter_wrench,
+    make_haptic_lfd_pre_post_processors,
+)
+
+__all__ = [
+    "ACTION_KEY",
+    "FORCE_KEY",
+    "HapticLfdConfig",
+    "HapticLfdError",
+    "HapticLfdPolicy",
+    "check_checkpoint_type",
+    "compute_stats",
+    "design_butterworth",
+    "filter_wrench",
+    "make_haptic_lfd_pre_post_processors",
+]

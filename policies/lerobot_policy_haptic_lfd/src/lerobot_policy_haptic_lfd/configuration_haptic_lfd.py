@@ -1,0 +1,148 @@
+"""Configuration of the `haptic_lfd` policy (Aoyama et al., haptic VAE encoder + motion decoder).
+
+Every hyper-parameter of the paper (Sec. IV-D) is a field here with the paper's value as default;
+where the paper is ambiguous the chosen default is documented next to the field and in
+docs/policy.md of the hapticlog repository.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.optim import AdamConfig
+
+FORCE_KEY = "observation.force"
+ACTION_KEY = "action"
+
+_ACTIVATIONS = ("relu", "sigmoid", "identity")
+_LATENT_MODES = ("sample", "mean")
+
+
+class HapticLfdError(ValueError):
+    """Bad input to the haptic_lfd policy (shape, NaN, wrong checkpoint), stated in one sentence."""
+
+
+@PreTrainedConfig.register_subclass("haptic_lfd")
+@dataclass
+class HapticLfdConfig(PreTrainedConfig):
+    # --- data layout ------------------------------------------------------------------------
+    exploration_frames: int = 400  # 200 press + 200 lateral frames at 100 Hz
+    force_channels: int = 6  # fx, fy, fz, tx, ty, tz
+    motion_frames: int = 2000  # 20 s wipe at 100 Hz
+    motion_channels: int = 3  # end-effector x, y, z
+
+    # --- haptic VAE (step 1) ----------------------------------------------------------------
+    latent_dim: int = 5
+    # The paper: "1 fully connected encoder layer, 1 sampling step, and 1 fully connected decoder
+    # layer with ReLU as the activation function". With one layer each side the only place a ReLU
+    # does not cripple the Gaussian parameters is the reconstruction output (targets are in
+    # [0, 0.9], so a non-negative output is natural). "relu" | "sigmoid" | "identity".
+    vae_output_activation: str = "relu"
+    # Dropout "on the decoder": applied to the decoder's input (the sampled latent), the only
+    # tensor a single-layer decoder has besides its output.
+    vae_decoder_dropout: float = 0.1
+    kl_beta: float = 0.06
+    # Reconstruction MSE summed over the 2400 inputs of a sample (then averaged over the batch),
+    # KL summed over latent dims: the usual VAE scaling. With a per-element mean the beta=0.06 KL
+    # term outweighs the whole reconstruction error and the posterior collapses. "sum" | "mean".
+    vae_reconstruction_reduction: str = "sum"
+    pretrain_lr: float = 1e-4
+    pretrain_epochs: int = 200
+    # The paper gives no batch size; 32 gives 32 Adam steps per epoch over 1000 explorations.
+    pretrain_batch_size: int = 32
+
+    # --- motion decoder (step 2) ------------------------------------------------------------
+    motion_decoder_dropout: float = 0.1  # applied to the decoder's input latent, as for the VAE
+    motion_output_activation: str = "identity"  # the paper names none; "relu" | "sigmoid" | "identity"
+    lfd_lr: float = 1e-3
+    lfd_epochs: int = 10000
+    lfd_batch_size: int | None = None  # None: full batch (N <= 12 demonstrations)
+    # Eq. (2) says z ~ q(z|x) during step 2: sample by default; "mean" uses the posterior mean.
+    lfd_train_latent: str = "sample"
+    # Sec. III-C: z = E(x) at test time; the posterior mean makes inference deterministic.
+    inference_latent: str = "mean"
+
+    # --- pre-processing: Butterworth filter on the wrench -------------------------------------
+    # The paper's literal values (r=70000, fp=1000 Hz, fs=100 Hz, 3/40 dB) have the stopband below
+    # the passband, which scipy's buttord turns into a high-pass design, and are far above the
+    # 50 Hz Nyquist limit of 100 Hz data. Defaults: a real low-pass for 100 Hz data. Setting the
+    # paper's numbers here reproduces exactly what buttord/butter make of them (with a warning).
+    filter_enabled: bool = True
+    filter_sample_rate: float = 100.0
+    filter_passband_hz: float = 10.0
+    filter_stopband_hz: float = 25.0
+    filter_gpass_db: float = 3.0
+    filter_gstop_db: float = 40.0
+
+    # --- pre-processing: min-max scaling ----------------------------------------------------
+    scale_low: float = 0.0
+    scale_high: float = 0.9
+
+    # --- inference ---------------------------------------------------------------------------
+    n_action_steps: int = 2000  # select_action serves this many steps of one generated motion
+
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "STATE": NormalizationMode.MIN_MAX,
+            "ACTION": NormalizationMode.MIN_MAX,
+        }
+    )
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for name in ("vae_output_activation", "motion_output_activation"):
+            if getattr(self, name) not in _ACTIVATIONS:
+                raise HapticLfdError(f"{name}={getattr(self, name)!r}: use one of {', '.join(_ACTIVATIONS)}")
+        for name in ("lfd_train_latent", "inference_latent"):
+            if getattr(self, name) not in _LATENT_MODES:
+                raise HapticLfdError(f"{name}={getattr(self, name)!r}: use one of {', '.join(_LATENT_MODES)}")
+        if self.vae_reconstruction_reduction not in ("sum", "mean"):
+            raise HapticLfdError("vae_reconstruction_reduction must be 'sum' or 'mean'")
+        if not 0 < self.n_action_steps <= self.motion_frames:
+            raise HapticLfdError(f"n_action_steps must be in [1, motion_frames={self.motion_frames}]")
+        if not self.scale_high > self.scale_low:
+            raise HapticLfdError("scale_high must be greater than scale_low")
+        if not self.input_features:
+            self.input_features = {
+                FORCE_KEY: PolicyFeature(type=FeatureType.STATE, shape=(self.force_channels,))
+            }
+        if not self.output_features:
+            self.output_features = {
+                ACTION_KEY: PolicyFeature(type=FeatureType.ACTION, shape=(self.motion_channels,))
+            }
+
+    @property
+    def exploration_dim(self) -> int:
+        return self.exploration_frames * self.force_channels
+
+    @property
+    def motion_dim(self) -> int:
+        return self.motion_frames * self.motion_channels
+
+    # The policy maps a whole exploration to a whole motion; it is trained by hapticlog.training
+    # on episode-level arrays, not by lerobot-train's per-frame sampler, so no delta indices.
+    @property
+    def observation_delta_indices(self) -> None:
+        return None
+
+    @property
+    def action_delta_indices(self) -> None:
+        return None
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None
+
+    def get_optimizer_preset(self) -> AdamConfig:
+        return AdamConfig(lr=self.lfd_lr, weight_decay=0.0)
+
+    def get_scheduler_preset(self) -> None:
+        return None
+
+    def validate_features(self) -> None:
+        if FORCE_KEY not in (self.input_features or {}):
+            raise HapticLfdError(f"haptic_lfd needs the input feature {FORCE_KEY!r}")
+        if ACTION_KEY not in (self.output_features or {}):
+            raise HapticLfdError(f"haptic_lfd needs the output feature {ACTION_KEY!r}")

@@ -1,0 +1,360 @@
+"""Pre/post-processing of the `haptic_lfd` policy, as LeRobot processor steps.
+
+Pre-processor: check the exploration -> Butterworth filter on the wrench (zero-phase) -> min-max
+scale wrench (and, when training, the motion) to [0, 0.9] with the training statistics -> device.
+Post-processor: map the generated motion from [0, 0.9] back to metres -> cpu.
+
+The statistics live in the min-max step's state (saved as safetensors next to the pipeline JSON),
+so a checkpoint folder needs nothing else to turn raw newtons into a motion in metres.
+"""
+
+from __future__ import annotations
+
+import functools
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from lerobot.configs.types import PipelineFeatureType, PolicyFeature
+from lerobot.processor import (
+    DeviceProcessorStep,
+    EnvTransition,
+    PolicyAction,
+    PolicyProcessorPipeline,
+    ProcessorStep,
+    ProcessorStepRegistry,
+    TransitionKey,
+)
+from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
+from lerobot.utils.constants import POLICY_POSTPROCESSOR_DEFAULT_NAME, POLICY_PREPROCESSOR_DEFAULT_NAME
+
+from .configuration_haptic_lfd import ACTION_KEY, FORCE_KEY, HapticLfdConfig, HapticLfdError
+
+
+# ------------------------------------------------------------------------------------------------
+# Butterworth filter
+# ------------------------------------------------------------------------------------------------
+@functools.lru_cache(maxsize=16)
+def design_butterworth(
+    sample_rate: float, passband_hz: float, stopband_hz: float, gpass_db: float, gstop_db: float
+) -> tuple[np.ndarray, str, int]:
+    """Second-order sections of the minimum-order Butterworth filter meeting the spec.
+
+    scipy's buttord infers the type from the band edges: passband below stopband is a low-pass,
+    above is a high-pass (the paper's literal values). Returns (sos, btype, order).
+    """
+    from scipy import signal
+
+    nyquist = sample_rate / 2
+    for label, f in (("passband", passband_hz), ("stopband", stopband_hz)):
+        if not 0 < f < nyquist:
+            raise HapticLfdError(
+                f"filter {label} {f} Hz must lie between 0 and the Nyquist frequency {nyquist} Hz"
+            )
+    if passband_hz == stopband_hz:
+        raise HapticLfdError("filter passband and stopband frequencies must differ")
+    btype = "lowpass" if passband_hz < stopband_hz else "highpass"
+    if btype != "lowpass":
+        warnings.warn(
+            f"filter passband {passband_hz} Hz is above the stopband {stopband_hz} Hz: buttord designs a "
+            "high-pass filter, not a low-pass (this is what the paper's literal values give)",
+            stacklevel=2,
+        )
+    order, wn = signal.buttord(passband_hz, stopband_hz, gpass_db, gstop_db, fs=sample_rate)
+    sos = signal.butter(order, wn, btype=btype, output="sos", fs=sample_rate)
+    return sos, btype, int(order)
+
+
+def filter_wrench(force: np.ndarray, config: HapticLfdConfig) -> np.ndarray:
+    """Zero-phase Butterworth filtering of (..., T, C) wrench along time (axis -2).
+
+    `config` is anything with the filter_* fields (a HapticLfdConfig or the filter step)."""
+    if not config.filter_enabled:
+        return np.asarray(force)
+    from scipy import signal
+
+    sos, _, _ = design_butterworth(
+        float(config.filter_sample_rate),
+        float(config.filter_passband_hz),
+        float(config.filter_stopband_hz),
+        float(config.filter_gpass_db),
+        float(config.filter_gstop_db),
+    )
+    return np.ascontiguousarray(signal.sosfiltfilt(sos, np.asarray(force, dtype=np.float64), axis=-2))
+
+
+# ------------------------------------------------------------------------------------------------
+# Statistics
+# ------------------------------------------------------------------------------------------------
+def compute_stats(
+    config: HapticLfdConfig, forces: np.ndarray | None = None, motion: np.ndarray | None = None
+) -> dict[str, dict[str, torch.Tensor]]:
+    """Per-channel min/max in LeRobot's dataset_stats layout: forces after filtering (E, 400, 6),
+    motion as given (E, 2000, 3)."""
+    stats: dict[str, dict[str, torch.Tensor]] = {}
+    if forces is not None:
+        f = filter_wrench(check_exploration(forces, config), config)
+        stats[FORCE_KEY] = {
+            "min": torch.as_tensor(f.min(axis=(0, 1)), dtype=torch.float32),
+            "max": torch.as_tensor(f.max(axis=(0, 1)), dtype=torch.float32),
+        }
+    if motion is not None:
+        m = check_motion(motion, config)
+        stats[ACTION_KEY] = {
+            "min": torch.as_tensor(m.min(axis=(0, 1)), dtype=torch.float32),
+            "max": torch.as_tensor(m.max(axis=(0, 1)), dtype=torch.float32),
+        }
+    return stats
+
+
+def check_exploration(forces: Any, config: HapticLfdConfig) -> np.ndarray:
+    """(E, T, C) or (T, C) exploration wrench -> (E, T, C) float array, or one clear error."""
+    f = forces.detach().cpu().numpy() if isinstance(forces, torch.Tensor) else np.asarray(forces)
+    if f.ndim == 2:
+        f = f[None]
+    want = (config.exploration_frames, config.force_channels)
+    if f.ndim != 3 or f.shape[1:] != want:
+        raise HapticLfdError(
+            f"exploration wrench must have shape (batch, {want[0]}, {want[1]}) "
+            f"({want[0]} frames of fx,fy,fz,tx,ty,tz), got {tuple(f.shape)}"
+        )
+    if f.shape[0] == 0:
+        raise HapticLfdError("exploration wrench batch is empty")
+    if not np.isfinite(f).all():
+        raise HapticLfdError("exploration wrench contains NaN or inf values")
+    return f
+
+
+def check_motion(motion: Any, config: HapticLfdConfig) -> np.ndarray:
+    m = motion.detach().cpu().numpy() if isinstance(motion, torch.Tensor) else np.asarray(motion)
+    if m.ndim == 2:
+        m = m[None]
+    want = (config.motion_frames, config.motion_channels)
+    if m.ndim != 3 or m.shape[1:] != want:
+        raise HapticLfdError(
+            f"wiping motion must have shape (batch, {want[0]}, {want[1]}) (x,y,z in m), got {tuple(m.shape)}"
+        )
+    if not np.isfinite(m).all():
+        raise HapticLfdError("wiping motion contains NaN or inf values")
+    return m
+
+
+# ------------------------------------------------------------------------------------------------
+# Processor steps
+# ------------------------------------------------------------------------------------------------
+@ProcessorStepRegistry.register(name="haptic_lfd_exploration_filter")
+@dataclass
+class HapticExplorationFilterStep(ProcessorStep):
+    """Validate `observation.force` (B, 400, 6) or (400, 6), add the batch dim, low-pass it."""
+
+    exploration_frames: int = 400
+    force_channels: int = 6
+    filter_enabled: bool = True
+    filter_sample_rate: float = 100.0
+    filter_passband_hz: float = 10.0
+    filter_stopband_hz: float = 25.0
+    filter_gpass_db: float = 3.0
+    filter_gstop_db: float = 40.0
+
+    def __call__(self, transition: EnvTransition) -> EnvTransition:
+        new = transition.copy()
+        obs = new.get(TransitionKey.OBSERVATION)
+        if not isinstance(obs, dict) or FORCE_KEY not in obs:
+            raise HapticLfdError(f"the haptic_lfd policy needs {FORCE_KEY!r} (the exploration wrench)")
+        obs = dict(obs)
+        raw = obs[FORCE_KEY]
+        device = raw.device if isinstance(raw, torch.Tensor) else torch.device("cpu")
+        f = check_exploration(raw, self)
+        obs[FORCE_KEY] = torch.as_tensor(filter_wrench(f, self), dtype=torch.float32, device=device)
+        new[TransitionKey.OBSERVATION] = obs
+        return new
+
+    def get_config(self) -> dict[str, Any]:
+        return {
+            "exploration_frames": self.exploration_frames,
+            "force_channels": self.force_channels,
+            "filter_enabled": self.filter_enabled,
+            "filter_sample_rate": self.filter_sample_rate,
+            "filter_passband_hz": self.filter_passband_hz,
+            "filter_stopband_hz": self.filter_stopband_hz,
+            "filter_gpass_db": self.filter_gpass_db,
+            "filter_gstop_db": self.filter_gstop_db,
+        }
+
+    def transform_features(
+        self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]
+    ) -> dict[PipelineFeatureType, dict[str, PolicyFeature]]:
+        return features
+
+
+class _MinMaxState:
+    """Per-channel min/max for the wrench and the motion, kept as the step's safetensors state."""
+
+    force_min: torch.Tensor
+    force_max: torch.Tensor
+    action_min: torch.Tensor
+    action_max: torch.Tensor
+
+    def _init_stats(self, stats: dict[str, dict[str, Any]] | None) -> None:
+        nan6 = torch.full((self.force_channels,), float("nan"))
+        nan3 = torch.full((self.motion_channels,), float("nan"))
+        stats = stats or {}
+        f, a = stats.get(FORCE_KEY, {}), stats.get(ACTION_KEY, {})
+        self.force_min = torch.as_tensor(f.get("min", nan6), dtype=torch.float32).clone()
+        self.force_max = torch.as_tensor(f.get("max", nan6), dtype=torch.float32).clone()
+        self.action_min = torch.as_tensor(a.get("min", nan3), dtype=torch.float32).clone()
+        self.action_max = torch.as_tensor(a.get("max", nan3), dtype=torch.float32).clone()
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return {
+            "force_min": self.force_min,
+            "force_max": self.force_max,
+            "action_min": self.action_min,
+            "action_max": self.action_max,
+        }
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        for key in ("force_min", "force_max", "action_min", "action_max"):
+            if key not in state:
+                raise HapticLfdError(f"haptic_lfd normalisation state lacks {key!r}")
+            setattr(self, key, state[key].to(torch.float32).clone())
+
+    def _range(self, lo: torch.Tensor, hi: torch.Tensor, what: str, x: torch.Tensor):
+        if torch.isnan(lo).any() or torch.isnan(hi).any():
+            raise HapticLfdError(
+                f"the processor has no {what} min/max statistics: build it with dataset_stats "
+                "(see compute_stats) or load a trained checkpoint"
+            )
+        lo, hi = lo.to(x.device, x.dtype), hi.to(x.device, x.dtype)
+        span = torch.clamp(hi - lo, min=self.eps)
+        return lo, span
+
+    def _scale(self, x, lo, hi, what):
+        lo, span = self._range(lo, hi, what, x)
+        return self.low + (self.high - self.low) * (x - lo) / span
+
+    def _unscale(self, x, lo, hi, what):
+        lo, span = self._range(lo, hi, what, x)
+        return lo + (x - self.low) / (self.high - self.low) * span
+
+
+@ProcessorStepRegistry.register(name="haptic_lfd_minmax")
+@dataclass
+class HapticMinMaxScaleStep(_MinMaxState, ProcessorStep):
+    """Scale `observation.force` and, if present, `action` per channel to [low, high]."""
+
+    force_channels: int = 6
+    motion_channels: int = 3
+    low: float = 0.0
+    high: float = 0.9
+    eps: float = 1e-8
+    stats: dict[str, dict[str, Any]] | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        self._init_stats(self.stats)
+        self.stats = None
+
+    def __call__(self, transition: EnvTransition) -> EnvTransition:
+        new = transition.copy()
+        obs = new.get(TransitionKey.OBSERVATION)
+        if isinstance(obs, dict) and FORCE_KEY in obs:
+            obs = dict(obs)
+            obs[FORCE_KEY] = self._scale(obs[FORCE_KEY], self.force_min, self.force_max, "wrench")
+            new[TransitionKey.OBSERVATION] = obs
+        action = new.get(TransitionKey.ACTION)
+        if isinstance(action, torch.Tensor):
+            new[TransitionKey.ACTION] = self._scale(action, self.action_min, self.action_max, "motion")
+        return new
+
+    def get_config(self) -> dict[str, Any]:
+        return {
+            "force_channels": self.force_channels,
+            "motion_channels": self.motion_channels,
+            "low": self.low,
+            "high": self.high,
+            "eps": self.eps,
+        }
+
+    def transform_features(self, features):
+        return features
+
+
+@ProcessorStepRegistry.register(name="haptic_lfd_motion_unscale")
+@dataclass
+class HapticMotionUnscaleStep(_MinMaxState, ProcessorStep):
+    """Map a generated motion (..., 3) from [low, high] back to metres."""
+
+    force_channels: int = 6
+    motion_channels: int = 3
+    low: float = 0.0
+    high: float = 0.9
+    eps: float = 1e-8
+    stats: dict[str, dict[str, Any]] | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        self._init_stats(self.stats)
+        self.stats = None
+
+    def __call__(self, transition: EnvTransition) -> EnvTransition:
+        new = transition.copy()
+        action = new.get(TransitionKey.ACTION)
+        if not isinstance(action, torch.Tensor):
+            raise HapticLfdError("the haptic_lfd post-processor expects the motion as a tensor")
+        new[TransitionKey.ACTION] = self._unscale(action, self.action_min, self.action_max, "motion")
+        return new
+
+    def get_config(self) -> dict[str, Any]:
+        return {
+            "force_channels": self.force_channels,
+            "motion_channels": self.motion_channels,
+            "low": self.low,
+            "high": self.high,
+            "eps": self.eps,
+        }
+
+    def transform_features(self, features):
+        return features
+
+
+# ------------------------------------------------------------------------------------------------
+# Factory (resolved by lerobot.policies.factory by naming convention)
+# ------------------------------------------------------------------------------------------------
+def make_haptic_lfd_pre_post_processors(
+    config: HapticLfdConfig,
+    dataset_stats: dict[str, dict[str, torch.Tensor]] | None = None,
+) -> tuple[
+    PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
+    PolicyProcessorPipeline[PolicyAction, PolicyAction],
+]:
+    """Pipelines for `haptic_lfd`. `dataset_stats` holds per-channel "min"/"max" for
+    `observation.force` (of the filtered wrench) and `action` (see compute_stats)."""
+    filt = HapticExplorationFilterStep(
+        exploration_frames=config.exploration_frames,
+        force_channels=config.force_channels,
+        filter_enabled=config.filter_enabled,
+        filter_sample_rate=config.filter_sample_rate,
+        filter_passband_hz=config.filter_passband_hz,
+        filter_stopband_hz=config.filter_stopband_hz,
+        filter_gpass_db=config.filter_gpass_db,
+        filter_gstop_db=config.filter_gstop_db,
+    )
+    common = dict(
+        force_channels=config.force_channels,
+        motion_channels=config.motion_channels,
+        low=config.scale_low,
+        high=config.scale_high,
+        stats=dataset_stats,
+    )
+    pre = PolicyProcessorPipeline[dict[str, Any], dict[str, Any]](
+        steps=[filt, HapticMinMaxScaleStep(**common), DeviceProcessorStep(device=config.device)],
+        name=POLICY_PREPROCESSOR_DEFAULT_NAME,
+    )
+    post = PolicyProcessorPipeline[PolicyAction, PolicyAction](
+        steps=[HapticMotionUnscaleStep(**common), DeviceProcessorStep(device="cpu")],
+        name=POLICY_POSTPROCESSOR_DEFAULT_NAME,
+        to_transition=policy_action_to_transition,
+        to_output=transition_to_policy_action,
+    )
+    return pre, post
