@@ -1,0 +1,93 @@
+"""The paper's pre-defined exploratory actions (Sec. IV-C-1), on any robot with the hapticlog API.
+
+`explore(robot)` returns a 400-frame, 100 Hz `Episode`:
+
+1. Reset. If the robot has `reset_to_home()` (the simulated arm), it is called first: joints to the
+   precomputed home configuration (sponge face `HOME_CLEARANCE` = 3 mm above the table), zero
+   velocities, contact caches flushed, F/T sensor tared in free air. Every episode therefore starts
+   from the identical state. A real arm is expected to be brought to the same start pose and tared
+   by its driver before the call.
+2. First contact (not recorded). From the measured start position the end-effector target descends
+   at the press speed (0.01 m/s, 0.1 mm per frame) until the tared normal force `fz` exceeds
+   `CONTACT_THRESHOLD_N` (0.2 N). If no contact is felt within `MAX_SEARCH_M` (20 mm) of descent a
+   `HapticlogError` is raised.
+3. Press, 200 frames, phase `press`: the target keeps descending at 0.01 m/s (normal direction, -z)
+   from the contact frame's target, for 2 s (2 cm).
+4. Lateral, 200 frames, phase `lateral`: holding the target depth reached at the end of the press,
+   the target moves along +x at 0.05 m/s for 1 s, then -0.05 m/s for 1 s (back to the start x).
+5. Lift (not recorded): the target rises in `LIFT_FRAMES` frames to `LIFT_CLEARANCE_M` above the
+   contact height, clear of the table, so a demonstration can follow.
+
+Each recorded frame: action = the commanded target sent in that period, then the observation
+measured at the end of the period: force = tared wrench (fx, fy, fz, tx, ty, tz), state = measured
+end-effector xyz. Only `send_action` / `get_observation` (and `reset_to_home`) are used.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hapticlog.episode import FPS, LATERAL_FRAMES, PRESS_FRAMES, WRENCH_NAMES, Episode, exploration_phases
+from hapticlog.errors import HapticlogError
+
+PRESS_SPEED = 0.01  # m/s, normal direction
+LATERAL_SPEED = 0.05  # m/s, along x
+CONTACT_THRESHOLD_N = 0.2
+MAX_SEARCH_M = 0.02
+LIFT_FRAMES = 10
+LIFT_CLEARANCE_M = 0.03
+
+_DT = 1.0 / FPS
+
+
+def _act(robot, target: np.ndarray) -> dict:
+    return robot.send_action({"x": float(target[0]), "y": float(target[1]), "z": float(target[2])})
+
+
+def explore(robot) -> Episode:
+    if hasattr(robot, "reset_to_home"):
+        robot.reset_to_home()
+    obs = robot.get_observation()
+    target = np.array([obs["x"], obs["y"], obs["z"]], dtype=float)
+    dz = PRESS_SPEED * _DT
+    dx = LATERAL_SPEED * _DT
+
+    # First contact.
+    max_frames = int(round(MAX_SEARCH_M / dz))
+    for _ in range(max_frames):
+        target[2] -= dz
+        _act(robot, target)
+        obs = robot.get_observation()
+        if obs["fz"] > CONTACT_THRESHOLD_N:
+            break
+    else:
+        raise HapticlogError(
+            f"no contact within {MAX_SEARCH_M * 1000:.0f} mm of descent (normal force stayed below "
+            f"{CONTACT_THRESHOLD_N} N); is the table there and the sensor tared?"
+        )
+    z_contact = target[2]
+
+    n = PRESS_FRAMES + LATERAL_FRAMES
+    force = np.empty((n, 6))
+    state = np.empty((n, 3))
+    action = np.empty((n, 3))
+    half = LATERAL_FRAMES // 2
+    for i in range(n):
+        if i < PRESS_FRAMES:
+            target[2] -= dz
+        elif i < PRESS_FRAMES + half:
+            target[0] += dx
+        else:
+            target[0] -= dx
+        sent = _act(robot, target)
+        obs = robot.get_observation()
+        action[i] = (sent["x"], sent["y"], sent["z"])
+        state[i] = (obs["x"], obs["y"], obs["z"])
+        force[i] = [obs[k] for k in WRENCH_NAMES]
+
+    # Lift clear.
+    z0, z1 = target[2], z_contact + LIFT_CLEARANCE_M
+    for j in range(1, LIFT_FRAMES + 1):
+        target[2] = z0 + (z1 - z0) * j / LIFT_FRAMES
+        _act(robot, target)
+    return Episode(force, state, action, exploration_phases())
