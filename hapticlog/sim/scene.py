@@ -62,6 +62,7 @@ SOLVER_ITERATIONS = 20  # sequential-impulse iterations; 10 mis-resolved frictio
 SOLVER_RESIDUAL = 1e-4  # early exit of the solver; same friction accuracy as 1e-7, ~20% faster
 POSITION_GAIN = 0.1  # PyBullet POSITION_CONTROL positionGain (its default; 0.3-1 fights friction rows)
 IK_ITERATIONS = 5
+IK_CACHE_SIZE = 200_000
 TABLE_HALF_EXTENTS = (0.30, 0.40)
 TABLE_CENTRE_XY = (0.60, 0.0)
 
@@ -169,7 +170,7 @@ class WipingScene:
         # which a sticking high-friction contact turns into tens of newtons).
         self._ik_client = p.connect(p.DIRECT)
         self._ik_robot = self._load_robot(self._ik_client)
-        self._set_ik_seed(self.home_q)
+        self._clear_ik_cache()
         self._tare = np.zeros(6)
         self._com_offset = np.array([0.0, 0.0, SPONGE_SIZE[2] / 2])  # sponge COM in the sensor frame
         self._target = self.home_position.copy()
@@ -240,7 +241,7 @@ class WipingScene:
             forces=self._forces, physicsClientId=c,
         )
         self._target = self.home_position.copy()
-        self._set_ik_seed(self.home_q)
+        self._ik_node = 0
         for _ in range(self.substeps):
             p.stepSimulation(physicsClientId=c)
         self.tare()
@@ -249,18 +250,41 @@ class WipingScene:
         """Set the end-effector target (world xyz, m; fixed downward orientation) and advance one
         10 ms control period (`substeps` physics steps)."""
         c = self.client
-        self._target = np.asarray(target, dtype=float)
-        q = p.calculateInverseKinematics(
-            self._ik_robot, TCP_LINK, (float(target[0]), float(target[1]), float(target[2])), DOWN,
-            maxNumIterations=IK_ITERATIONS, residualThreshold=1e-7, physicsClientId=self._ik_client,
-        )
-        self._set_ik_seed(q)
+        tx, ty, tz = float(target[0]), float(target[1]), float(target[2])
+        self._target = np.array((tx, ty, tz))
+        # IK is a pure function of (seed joints, target); the seed is the previous commanded solution.
+        # Memoise it on (previous solution's node, target): exploration paths repeat exactly across
+        # episodes, so they are solved once; any other path is solved as usual. Results are identical
+        # with or without the cache.
+        key = (self._ik_node, tx, ty, tz)
+        hit = self._ik_cache.get(key)
+        if hit is None:
+            self._set_ik_seed(self._ik_q[self._ik_node])
+            q = p.calculateInverseKinematics(
+                self._ik_robot, TCP_LINK, (tx, ty, tz), DOWN,
+                maxNumIterations=IK_ITERATIONS, residualThreshold=1e-7, physicsClientId=self._ik_client,
+            )[:N_ARM_JOINTS]
+            if len(self._ik_q) >= IK_CACHE_SIZE:
+                self._clear_ik_cache(keep=self._ik_q[self._ik_node])
+            node = len(self._ik_q)
+            self._ik_q.append(q)
+            hit = self._ik_cache[key] = (node, q)
+        self._ik_node, q = hit
         p.setJointMotorControlArray(
-            self.robot, self._joints, p.POSITION_CONTROL, targetPositions=q[:N_ARM_JOINTS],
+            self.robot, self._joints, p.POSITION_CONTROL, targetPositions=q,
             forces=self._forces, positionGains=self._kp, physicsClientId=c,
         )
         for _ in range(self.substeps):
             p.stepSimulation(physicsClientId=c)
+
+    def _clear_ik_cache(self, keep=None) -> None:
+        """Node 0 is home; `keep` (the current solution) becomes node 1 when clearing mid-path."""
+        self._ik_cache = {}
+        self._ik_q = [tuple(self.home_q)]
+        self._ik_node = 0
+        if keep is not None:
+            self._ik_q.append(tuple(keep))
+            self._ik_node = 1
 
     # -- measurement -----------------------------------------------------------------------------
     def tcp_position(self) -> np.ndarray:
@@ -269,22 +293,25 @@ class WipingScene:
 
     def _raw_wrench_world(self) -> np.ndarray:
         c = self.client
-        raw = np.asarray(p.getJointState(self.robot, FT_JOINT, physicsClientId=c)[2])
+        fx, fy, fz, mx, my, mz = p.getJointState(self.robot, FT_JOINT, physicsClientId=c)[2]
         # Link states are refreshed by every stepSimulation; reset_to_home steps before taring.
-        orn = p.getLinkState(self.robot, FT_JOINT, physicsClientId=c)[5]
-        rot = np.asarray(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
+        r = p.getMatrixFromQuaternion(p.getLinkState(self.robot, FT_JOINT, physicsClientId=c)[5])
         # PyBullet reports the wrench the parent (flange) applies on the child (sponge), in the
         # child's axes, torque about the child's centre of mass (measured: it matches the contact
         # points' moment about the COM, not about the joint). Quasi-statically the environment's
-        # wrench on the sponge is its negative; move the torque to the sensor origin (flange face):
-        # tau_o = tau_com + (com - o) x F.
-        out = -(rot @ raw.reshape(2, 3).T).T.reshape(6)
-        r = rot[:, 2] * self._com_offset[2]  # com - o in world axes
-        fx, fy, fz = out[0], out[1], out[2]
-        out[3] += r[1] * fz - r[2] * fy
-        out[4] += r[2] * fx - r[0] * fz
-        out[5] += r[0] * fy - r[1] * fx
-        return out
+        # wrench on the sponge is its negative (rotated to world axes, r is row-major); the torque is
+        # moved to the sensor origin (flange face): tau_o = tau_com + (com - o) x F.
+        Fx = -(r[0] * fx + r[1] * fy + r[2] * fz)
+        Fy = -(r[3] * fx + r[4] * fy + r[5] * fz)
+        Fz = -(r[6] * fx + r[7] * fy + r[8] * fz)
+        h = self._com_offset[2]
+        ox, oy, oz = r[2] * h, r[5] * h, r[8] * h  # com - o in world axes
+        return np.array((
+            Fx, Fy, Fz,
+            -(r[0] * mx + r[1] * my + r[2] * mz) + oy * Fz - oz * Fy,
+            -(r[3] * mx + r[4] * my + r[5] * mz) + oz * Fx - ox * Fz,
+            -(r[6] * mx + r[7] * my + r[8] * mz) + ox * Fy - oy * Fx,
+        ))
 
     def tare(self) -> None:
         """Zero the F/T sensor at the current (contact-free) reading, as a real sensor is tared."""
