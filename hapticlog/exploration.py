@@ -15,8 +15,10 @@
    from the contact frame's target, for 2 s (2 cm).
 4. Lateral, 200 frames, phase `lateral`: holding the target depth reached at the end of the press,
    the target moves along +x at 0.05 m/s for 1 s, then -0.05 m/s for 1 s (back to the start x).
-5. Lift (not recorded): the target rises in `LIFT_FRAMES` frames to `LIFT_CLEARANCE_M` above the
-   contact height, clear of the table, so a demonstration can follow.
+5. Lift (not recorded): the target rises (smoothstep profile) in `LIFT_FRAMES` frames to
+   `LIFT_CLEARANCE_M` above the contact height, clear of the table, so a demonstration can follow.
+   The servo lags the target by ~33 ms, so the arm is still rising for ~0.2 s after `explore`
+   returns; the next `reset_to_home()` or the demonstrator's settle time absorbs that.
 
 Each recorded frame: action = the commanded target sent in that period, then the observation
 measured at the end of the period: force = tared wrench (fx, fy, fz, tx, ty, tz), state = measured
@@ -88,6 +90,7 @@ def explore(robot) -> Episode:
     # Lift clear.
     z0, z1 = target[2], z_contact + LIFT_CLEARANCE_M
     for j in range(1, LIFT_FRAMES + 1):
-        target[2] = z0 + (z1 - z0) * j / LIFT_FRAMES
+        u = j / LIFT_FRAMES
+        target[2] = z0 + (z1 - z0) * u * u * (3.0 - 2.0 * u)  # smoothstep: no velocity jump at the end
         _act(robot, target)
     return Episode(force, state, action, exploration_phases())
