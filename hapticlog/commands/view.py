@@ -1,0 +1,43 @@
+"""`hapticlog view DIR --episode N [--rrd FILE]`: one episode of a hapticlog dataset in Rerun."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from hapticlog.errors import HapticlogError
+
+
+def view(
+    root: Annotated[Path, typer.Argument(help="hapticlog dataset directory (exploration, demo or replay).")],
+    episode: Annotated[int, typer.Option("--episode", "-e", help="Episode index, from 0.")] = 0,
+    rrd: Annotated[
+        Path | None,
+        typer.Option("--rrd", help="Write a Rerun .rrd file here instead of spawning a viewer.", dir_okay=False),
+    ] = None,
+) -> None:
+    """Show one episode: the six wrench channels, its phases, the measured and commanded
+    end-effector paths in 3D, the sponge, and for demonstrations the table and the normal force."""
+    from hapticlog import viz  # imports rerun
+    from hapticlog.dataset import HapticDataset
+
+    ds = HapticDataset.open(root)
+    n = ds.num_episodes
+    if not 0 <= episode < n:
+        raise HapticlogError(f"episode {episode} is out of range: {root} has {n} episodes (0..{n - 1})")
+    ep = ds.episode(episode)
+    sponge = ds.sponges[episode]
+    recording = ds.meta.get("recording") or {}
+    table_height = float(recording.get("table_height", viz.DEFAULT_TABLE_HEIGHT))
+
+    if rrd is not None and not rrd.parent.exists():
+        raise HapticlogError(f"cannot write {rrd}: the directory {rrd.parent} does not exist")
+    blueprint = viz.default_blueprint("episode", demo=viz.is_demonstration(ep))
+    rec = viz.make_recording("hapticlog", rrd_path=rrd, spawn=rrd is None, blueprint=blueprint)
+    rec.send_recording_name(f"{Path(root).name} episode {episode} ({ds.kind})")
+    viz.log_episode(rec, ep, sponge, prefix="episode", table_height=table_height)
+    viz.finish(rec)
+    if rrd is not None:
+        typer.echo(f"wrote {rrd} ({ds.kind} episode {episode}, {len(ep)} frames)")
