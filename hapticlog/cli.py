@@ -58,7 +58,8 @@ def main() -> None:
     from hapticlog.errors import HapticlogError
 
     try:
-        app(standalone_mode=False)
+        # Without standalone mode click returns typer.Exit's code instead of exiting with it.
+        code = app(standalone_mode=False)
     except HapticlogError as err:
         print(f"hapticlog: error: {err}", file=sys.stderr)
         sys.exit(2)
@@ -68,6 +69,7 @@ def main() -> None:
     except click.exceptions.ClickException as err:
         err.show()
         sys.exit(err.exit_code)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ loses at most the uncommitted episodes and never the dataset.
 
 from __future__ import annotations
 
+import copy
 import json
 import logging
 import os
@@ -221,18 +222,23 @@ class HapticDatasetWriter:
         episodes_path = self.root / DEFAULT_EPISODES_PATH.format(chunk_index=chunk, file_index=file)
         self._write_data_file(data_path, {k: np.concatenate(v) for k, v in columns.items()})
         self._write_episodes_file(episodes_path, episode_rows)
-        self.stats = aggregate_stats(([self.stats] if self.stats else []) + episode_stats)
-        write_stats(self.stats, self.root)
-        with open(self.root / SPONGES_META, "a") as f:
-            for offset, (_, sponge, extra) in enumerate(pending):
-                f.write(json.dumps({"episode_index": first_episode + offset, **sponge.to_json(), **(extra or {})}) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        self.info.total_episodes += len(pending)
-        self.info.total_frames = frame
-        self.info.total_tasks = len(self.tasks)
-        self.info.splits = {"train": f"0:{self.info.total_episodes}"}
-        write_info(self.info, self.root)  # the commit point
+        # Everything below is idempotent, so a commit interrupted part-way (Ctrl-C, SIGTERM) can
+        # simply run again: files are replaced, not appended to, and in-memory state changes last.
+        new_stats = aggregate_stats(([self.stats] if self.stats else []) + episode_stats)
+        write_stats(new_stats, self.root)
+        committed = (self.root / SPONGES_META).read_text().splitlines()[:first_episode]
+        committed += [
+            json.dumps({"episode_index": first_episode + offset, **sponge.to_json(), **(extra or {})})
+            for offset, (_, sponge, extra) in enumerate(pending)
+        ]
+        _atomic_write_text(self.root / SPONGES_META, "".join(line + "\n" for line in committed))
+        info = copy.copy(self.info)
+        info.total_episodes = first_episode + len(pending)
+        info.total_frames = frame
+        info.total_tasks = len(self.tasks)
+        info.splits = {"train": f"0:{info.total_episodes}"}
+        write_info(info, self.root)  # the commit point
+        self.info, self.stats = info, new_stats
         self._file_number += 1
         self._pending = []
 

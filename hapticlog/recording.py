@@ -1,0 +1,180 @@
+"""Recording exploration datasets (many simulated sponges) and demonstration datasets.
+
+Exploration: episode i explores `random_sponge(seed, i)`, so the data depend only on (seed, i):
+a run split over W worker processes, or interrupted and resumed, gives the same dataset as one
+unbroken serial run. Workers simulate; the main process receives finished episodes in index order
+and commits them in batches (hapticlog.dataset), so Ctrl-C or SIGTERM leaves every finished
+episode on disk in a dataset LeRobot loads, and `--resume` carries on from there.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import multiprocessing
+import signal
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+from hapticlog.dataset import HapticDatasetWriter, read_hapticlog_meta
+from hapticlog.episode import Episode
+from hapticlog.errors import HapticlogError
+from hapticlog.sponges import random_sponge
+
+# Sampling rule, stored with the data so a resumed run can check it is continuing the same thing.
+SAMPLING = "stiffness, lateral friction log-uniform; spinning friction uniform (hapticlog.sponges.random_sponge)"
+
+
+@dataclasses.dataclass
+class RecordSummary:
+    root: Path
+    recorded: int
+    total: int
+    seconds: float
+    interrupted: bool = False
+
+    def line(self) -> str:
+        rate = self.recorded / self.seconds if self.seconds > 0 else float("nan")
+        head = "interrupted" if self.interrupted else "recorded"
+        tail = "; continue with --resume" if self.interrupted else ""
+        return (
+            f"{head}: {self.recorded} episodes in {self.seconds:.1f} s ({rate:.1f} episodes/s); "
+            f"{self.root} holds {self.total} episodes{tail}"
+        )
+
+
+# -- worker side -------------------------------------------------------------------------------
+
+_worker_robot = None
+
+
+def _make_sim_robot(gui: bool = False):
+    from hapticlog.robots.pybullet_iiwa import PyBulletIiwa, PyBulletIiwaConfig
+
+    robot = PyBulletIiwa(PyBulletIiwaConfig(gui=gui))
+    robot.connect()
+    return robot
+
+
+def _init_worker() -> None:
+    # The parent handles Ctrl-C / SIGTERM and stops the pool; workers must not die mid-message.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    global _worker_robot
+    _worker_robot = _make_sim_robot()
+
+
+def explore_sponge(robot, seed: int, index: int) -> Episode:
+    from hapticlog.exploration import explore
+
+    robot.set_sponge(random_sponge(seed, index))
+    return explore(robot)
+
+
+def _worker_explore(task: tuple[int, int]) -> tuple[int, Episode]:
+    seed, index = task
+    return index, explore_sponge(_worker_robot, seed, index)
+
+
+def explore_episodes(seed: int, indices: range, workers: int, gui: bool = False) -> Iterator[tuple[int, Episode]]:
+    """Yield (index, episode) in index order, simulated by `workers` processes (1: in-process)."""
+    if workers <= 1 or gui or len(indices) <= 1:
+        robot = _make_sim_robot(gui=gui)
+        try:
+            for i in indices:
+                yield i, explore_sponge(robot, seed, i)
+        finally:
+            robot.disconnect()
+        return
+    # fork: workers inherit the imported modules instead of re-importing torch/lerobot (~5 s each).
+    ctx = multiprocessing.get_context("fork")
+    pool = ctx.Pool(workers, initializer=_init_worker)
+    try:
+        yield from pool.imap(_worker_explore, ((seed, i) for i in indices), chunksize=4)
+        pool.close()
+    finally:
+        pool.terminate()
+        pool.join()
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Treat SIGTERM like Ctrl-C for the duration, so both leave a committed dataset."""
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def record_exploration(
+    root: str | Path,
+    episodes: int,
+    seed: int,
+    *,
+    workers: int = 1,
+    resume: bool = False,
+    gui: bool = False,
+    commit_every: int = 50,
+    on_episode: Callable[[int, Episode], None] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> RecordSummary:
+    """Record episodes [existing, episodes) into the exploration dataset at `root`.
+
+    `progress(done, total)` is called after each episode; `on_episode(i, ep)` too (e.g. Rerun).
+    """
+    root = Path(root)
+    if episodes < 1:
+        raise HapticlogError(f"--episodes must be at least 1, got {episodes}")
+    if workers < 1:
+        raise HapticlogError(f"--workers must be at least 1, got {workers}")
+    from hapticlog.sim.scene import DEFAULT_PHYSICS_HZ, DEFAULT_TABLE_HEIGHT
+
+    recording = {
+        "seed": seed,
+        "episodes": episodes,
+        "sampling": SAMPLING,
+        "robot": "pybullet_iiwa",
+        "physics_hz": DEFAULT_PHYSICS_HZ,
+        "table_height": DEFAULT_TABLE_HEIGHT,
+    }
+    if resume:
+        if not root.exists():
+            raise HapticlogError(f"--resume: no dataset at {root} to continue")
+        meta = read_hapticlog_meta(root)
+        prior = meta.get("recording", {})
+        if prior.get("seed") != seed:
+            raise HapticlogError(
+                f"--resume: {root} was recorded with --seed {prior.get('seed')}, not {seed}; "
+                "resuming with another seed would mix two sponge sequences"
+            )
+        writer = HapticDatasetWriter.open(root, "exploration", commit_every=commit_every)
+    else:
+        if (root / "meta/hapticlog.json").exists():
+            raise HapticlogError(
+                f"{root} already holds a hapticlog dataset; pass --resume to continue it or choose a new --root"
+            )
+        writer = HapticDatasetWriter.create(root, "exploration", recording=recording, commit_every=commit_every)
+    start = writer.num_episodes
+    if start > episodes:
+        raise HapticlogError(f"{root} already holds {start} episodes, more than --episodes {episodes}")
+    t0 = time.perf_counter()
+    recorded = 0
+    interrupted = False
+    with writer, sigterm_as_interrupt():
+        try:
+            for index, episode in explore_episodes(seed, range(start, episodes), workers, gui=gui):
+                writer.add_episode(episode, random_sponge(seed, index))
+                recorded += 1
+                if on_episode is not None:
+                    on_episode(index, episode)
+                if progress is not None:
+                    progress(start + recorded, episodes)
+        except KeyboardInterrupt:
+            interrupted = True
+    return RecordSummary(root, recorded, writer.num_episodes, time.perf_counter() - t0, interrupted)

@@ -1,0 +1,110 @@
+"""`hapticlog record explore`: real PyBullet episodes into real LeRobot datasets."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from scipy.stats import spearmanr
+from typer.testing import CliRunner
+
+from hapticlog.cli import app
+from hapticlog.dataset import HapticDataset
+from hapticlog.recording import record_exploration
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def explore20(tmp_path_factory):
+    root = tmp_path_factory.mktemp("rec") / "x"
+    result = runner.invoke(app, ["record", "explore", "--root", str(root), "--episodes", "20", "--seed", "0"])
+    assert result.exit_code == 0, result.output
+    assert "recorded: 20 episodes" in result.output
+    return root
+
+
+def test_cli_dataset_loads_in_lerobot_with_paper_shapes(explore20):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset("hapticlog/x", root=explore20)
+    assert ds.num_episodes == 20
+    assert ds.fps == 100
+    assert ds.num_frames == 20 * 400
+    lengths = [ds.meta.episodes[i]["length"] for i in range(20)]
+    assert lengths == [400] * 20
+    frame = ds[399]
+    assert frame["observation.force"].shape == (6,)
+    assert frame["task"] == "lateral" and ds[0]["task"] == "press"
+    assert ds.meta.features["observation.force"]["names"] == ["fx", "fy", "fz", "tx", "ty", "tz"]
+
+
+def test_pressing_force_rises_with_stiffness(explore20):
+    ds = HapticDataset.open(explore20, kind="exploration")
+    forces = ds.exploration_forces()
+    assert np.isfinite(forces).all()
+    fz_end_of_press = forces[:, 199, 2]
+    stiffness = [s.stiffness for s in ds.sponges]
+    rho = spearmanr(stiffness, fz_end_of_press).statistic
+    assert rho > 0.9, (rho, list(zip(stiffness, fz_end_of_press)))
+    sponges = [json.loads(line) for line in (explore20 / "meta/sponges.jsonl").read_text().splitlines()]
+    assert [s["episode_index"] for s in sponges] == list(range(20))
+    assert {"stiffness", "lateral_friction", "spinning_friction"} <= set(sponges[0])
+
+
+def test_parallel_workers_and_serial_give_identical_data(tmp_path, explore20):
+    summary = record_exploration(tmp_path / "par", 6, 0, workers=2)
+    assert summary.total == 6
+    par = HapticDataset.open(tmp_path / "par")
+    ser = HapticDataset.open(explore20)
+    for i in range(6):
+        np.testing.assert_array_equal(par.episode(i).force, ser.episode(i).force)
+        np.testing.assert_array_equal(par.episode(i).state, ser.episode(i).state)
+    assert par.sponges == ser.sponges[:6]
+
+
+def test_bad_arguments_and_roots_get_one_clear_error(tmp_path, explore20):
+    result = runner.invoke(app, ["record", "explore", "--root", str(tmp_path / "a"), "--episodes", "0"])
+    assert result.exit_code == 2 and "--episodes" in result.output
+    result = runner.invoke(app, ["record", "explore", "--root", str(explore20), "--episodes", "5"])
+    assert result.exit_code != 0
+    assert "already holds a hapticlog dataset" in str(result.exception)
+    result = runner.invoke(app, ["record", "explore", "--root", str(explore20), "--episodes", "25", "--seed", "1", "--resume"])
+    assert "recorded with --seed 0" in str(result.exception)
+
+
+def test_sigterm_midway_then_resume_equals_unbroken_run(tmp_path, explore20):
+    """Kill a run half-way with SIGTERM; the finished episodes survive and --resume completes
+    the same sponges as the unbroken 20-episode run."""
+    root = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "hapticlog.cli", "record", "explore", "--root", str(root),
+           "--episodes", "20", "--seed", "0", "--commit-every", "2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env={**os.environ, "COLUMNS": "100"})
+    info = root / "meta/info.json"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if info.exists() and json.loads(info.read_text())["total_episodes"] >= 6:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 130, out
+    partial = HapticDataset.open(root)
+    assert 6 <= partial.num_episodes < 20, "the kill should land mid-run"
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    assert LeRobotDataset("hapticlog/killed", root=root).num_episodes == partial.num_episodes
+
+    summary = record_exploration(root, 20, 0, resume=True, commit_every=5)
+    assert summary.recorded == 20 - partial.num_episodes
+    resumed, unbroken = HapticDataset.open(root), HapticDataset.open(explore20)
+    assert resumed.num_episodes == 20
+    np.testing.assert_array_equal(resumed.exploration_forces(), unbroken.exploration_forces())
+    assert resumed.sponges == unbroken.sponges
+    assert LeRobotDataset("hapticlog/killed", root=root).num_frames == 8000
