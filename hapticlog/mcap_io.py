@@ -39,6 +39,7 @@ Every bad input raises `HapticlogError` with one sentence naming the problem.
 from __future__ import annotations
 
 import dataclasses
+import struct
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -206,7 +207,39 @@ def _read_records(path: Path, recover: bool, notes: list[str]) -> tuple[dict, di
     return schemas, channels, messages, recovered
 
 
+class _Flat:
+    """A decoded header-plus-floats message (WrenchStamped, PoseStamped) from `_fast_decode`."""
+
+    __slots__ = ("sec", "nanosec", "frame_id", "floats")
+
+    def __init__(self, sec: int, nanosec: int, frame_id: str, floats: tuple) -> None:
+        self.sec, self.nanosec, self.frame_id, self.floats = sec, nanosec, frame_id, floats
+
+
+# float64 count after the std_msgs/Header of the fixed-layout types (pose: position + orientation)
+_FAST_FLOATS = {WRENCH_TYPE: 6, POSE_TYPE: 7}
+
+
+def _fast_decode(data: bytes, n_floats: int) -> _Flat | None:
+    """Decode little-endian CDR `Header + n float64` without the generic decoder (10x faster).
+
+    Returns None unless the payload is exactly that layout (then the generic decoder is used)."""
+    if len(data) < 16 or data[0] != 0 or data[1] != 1:  # encapsulation: CDR little endian only
+        return None
+    sec, nanosec, length = struct.unpack_from("<iII", data, 4)
+    if length == 0 or 16 + length > len(data):
+        return None
+    end = 12 + length  # relative to the CDR body at offset 4
+    start = end + (-end) % 8
+    if len(data) - 4 - start - 8 * n_floats not in range(0, 4):  # allow 0..3 trailing pad bytes
+        return None
+    frame_id = data[16 : 16 + length - 1].decode("utf-8", errors="replace")
+    return _Flat(sec, nanosec, frame_id, struct.unpack_from(f"<{n_floats}d", data, 4 + start))
+
+
 def _stamp_ns(msg) -> int:
+    if isinstance(msg, _Flat):
+        return msg.sec * 1_000_000_000 + msg.nanosec
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
@@ -252,7 +285,10 @@ def read_bag(
         topics.setdefault(channel.topic, schemas[schema_key].name if schema_key in schemas else "(no schema)")
 
     def present() -> str:
-        return ", ".join(f"{t} ({s})" for t, s in sorted(topics.items())) or "none"
+        listed = ", ".join(f"{t} ({s})" for t, s in sorted(topics.items())) or "none"
+        if recovered:
+            listed += f" (the file is damaged; only the {len(messages)} messages before the damage were read)"
+        return listed
 
     wanted = {wrench_topic: WRENCH_TYPE, pose_topic: POSE_TYPE}
     if command_topic:
@@ -298,8 +334,10 @@ def read_bag(
         if decoder is None:
             continue
         topic = channels[key][0].topic
+        fast = _FAST_FLOATS.get(wanted[topic])
         try:
-            rows[topic].append((msg.log_time, decoder(msg.data)))
+            decoded = _fast_decode(msg.data, fast) if fast else None
+            rows[topic].append((msg.log_time, decoded if decoded is not None else decoder(msg.data)))
         except Exception as err:
             raise HapticlogError(
                 f"a message on {topic} at log time {msg.log_time} ns cannot be decoded as "
@@ -307,16 +345,20 @@ def read_bag(
             ) from None
 
     def wrench_values(m) -> list[float]:
+        if isinstance(m, _Flat):
+            return m.floats
         f, t = m.wrench.force, m.wrench.torque
         return [f.x, f.y, f.z, t.x, t.y, t.z]
 
     def pose_values(m) -> list[float]:
+        if isinstance(m, _Flat):
+            return m.floats[:3]
         p = m.pose.position
         return [p.x, p.y, p.z]
 
-    wrench = _make_stream(wrench_topic, rows[wrench_topic], wrench_values, 6, notes)
-    pose = _make_stream(pose_topic, rows[pose_topic], pose_values, 3, notes)
-    command = _make_stream(command_topic, rows[command_topic], pose_values, 3, notes) if command_topic else None
+    wrench = _make_stream(wrench_topic, rows[wrench_topic], wrench_values, 6, notes, recovered)
+    pose = _make_stream(pose_topic, rows[pose_topic], pose_values, 3, notes, recovered)
+    command = _make_stream(command_topic, rows[command_topic], pose_values, 3, notes, recovered) if command_topic else None
     for stream in (pose, command):
         if stream is not None:
             worst = float(np.abs(stream.values).max())
@@ -340,9 +382,9 @@ def read_bag(
     return RawStreams(wrench, pose, command, marks, topics, notes, recovered)
 
 
-def _make_stream(topic: str, rows: list, values_of, width: int, notes: list[str]) -> Stream:
+def _make_stream(topic: str, rows: list, values_of, width: int, notes: list[str], damaged: bool = False) -> Stream:
     if not rows:
-        raise HapticlogError(f"topic {topic} has no messages")
+        raise HapticlogError(f"topic {topic} has no messages{' before the damage' if damaged else ''}")
     stamps = np.array([_stamp_ns(m) for _, m in rows], dtype=np.int64)
     log_times = np.array([lt for lt, _ in rows], dtype=np.int64)
     zero = stamps == 0
@@ -358,7 +400,7 @@ def _make_stream(topic: str, rows: list, values_of, width: int, notes: list[str]
     else:
         t = stamps
         source = "header.stamp"
-    frames = sorted({m.header.frame_id for _, m in rows})
+    frames = sorted({m.frame_id if isinstance(m, _Flat) else m.header.frame_id for _, m in rows})
     if len(frames) > 1:
         raise HapticlogError(f"topic {topic} changes frame_id within the bag ({', '.join(map(repr, frames))})")
     values = np.array([values_of(m) for _, m in rows], dtype=np.float64).reshape(len(rows), width)
@@ -663,13 +705,15 @@ def episode_to_bag(
     start_time_ns: int | None = None,
     metadata: dict[str, str] | None = None,
     overwrite: bool = False,
+    chunk_size: int = 1024 * 1024,
 ) -> Path:
     """Write `episode` as a ROS 2 MCAP bag: frame i at start + i * 10 ms on every topic.
 
     The wrench goes to `wrench_topic` (WrenchStamped), the measured position to `pose_topic` and
     the commanded one to `command_topic` (PoseStamped, identity orientation; None skips it), the
     phase to `phase_topic` (std_msgs/String, on the first frame and at each change; None skips
-    it). `start_time_ns` defaults to now, rounded down to a whole frame.
+    it). `start_time_ns` defaults to now, rounded down to a whole frame. Chunks are zstd-compressed
+    with CRCs, `chunk_size` bytes before compression. The file appears only once complete.
     """
     import time
 
@@ -691,7 +735,7 @@ def episode_to_bag(
 
     tmp = path.with_name(path.name + ".partial")
     try:
-        with open(tmp, "wb") as f, Writer(f) as writer:
+        with open(tmp, "wb") as f, Writer(f, chunk_size=chunk_size) as writer:
             wrench_schema = writer.register_msgdef(WRENCH_TYPE, WRENCH_MSGDEF)
             pose_schema = writer.register_msgdef(POSE_TYPE, POSE_MSGDEF)
             string_schema = writer.register_msgdef(STRING_TYPE, STRING_MSGDEF) if phase_topic else None
