@@ -121,12 +121,13 @@ def record_exploration(
     resume: bool = False,
     gui: bool = False,
     commit_every: int = 50,
-    on_episode: Callable[[int, Episode], None] | None = None,
+    on_episode: Callable[[int, Episode, object], None] | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> RecordSummary:
     """Record episodes [existing, episodes) into the exploration dataset at `root`.
 
-    `progress(done, total)` is called after each episode; `on_episode(i, ep)` too (e.g. Rerun).
+    `progress(done, total)` is called after each episode; `on_episode(i, episode, sponge)` too
+    (e.g. Rerun).
     """
     root = Path(root)
     if episodes < 1:
@@ -172,9 +173,108 @@ def record_exploration(
                 writer.add_episode(episode, random_sponge(seed, index))
                 recorded += 1
                 if on_episode is not None:
-                    on_episode(index, episode)
+                    on_episode(index, episode, random_sponge(seed, index))
                 if progress is not None:
                     progress(start + recorded, episodes)
         except KeyboardInterrupt:
             interrupted = True
+    return RecordSummary(root, recorded, writer.num_episodes, time.perf_counter() - t0, interrupted)
+
+
+# -- demonstrations ----------------------------------------------------------------------------
+
+
+def make_robot_from_spec(robot: str = "sim", options: dict | None = None):
+    """`sim` (the PyBullet iiwa) or any registered LeRobot robot config type, with its fields."""
+    from lerobot.robots.config import RobotConfig
+
+    from hapticlog.robots import make_robot
+
+    options = dict(options or {})
+    kind = "pybullet_iiwa" if robot == "sim" else robot
+    try:
+        config_class = RobotConfig.get_choice_class(kind)
+    except KeyError:
+        known = ", ".join(sorted(RobotConfig.get_known_choices()))
+        raise HapticlogError(f"unknown robot type {robot!r}; known: sim, {known}") from None
+    try:
+        config = config_class(**options)
+    except TypeError as err:
+        raise HapticlogError(f"robot {robot!r}: {err}") from None
+    return make_robot(config)
+
+
+def is_simulated(robot) -> bool:
+    return hasattr(robot, "set_sponge") and hasattr(robot, "reset_to_home")
+
+
+def demo_seed(seed: int, episode_index: int) -> int:
+    """The demonstrator's variability seed for one episode: depends on (seed, episode index)."""
+    import numpy as np
+
+    return int(np.random.SeedSequence([seed, episode_index]).generate_state(1)[0])
+
+
+def record_demos(
+    root: str | Path,
+    sponges: list,
+    seed: int = 0,
+    *,
+    robot=None,
+    demonstrator: dict | None = None,
+    realtime: bool = False,
+    on_episode: Callable[[int, Episode, object], None] | None = None,
+    prompt: Callable[[str], None] | None = None,
+) -> RecordSummary:
+    """For each sponge, one 2400-frame episode: the standard exploration (frames 0-399), then a
+    kinaesthetic demonstration (frames 400-2399, `wipe`). Appends to an existing demo dataset.
+
+    On the simulator the demonstrator model (hapticlog.demonstrator) moves the compliant arm; on a
+    real arm a person does, `prompt(message)` is called before each sponge (mount it, then go),
+    and the loop is always paced to 100 Hz.
+    """
+    from hapticlog.demonstrator import DemonstratorConfig, demonstrate
+    from hapticlog.exploration import explore
+    from hapticlog.pacing import PacedRobot
+    from hapticlog.sim.scene import DEFAULT_TABLE_HEIGHT
+
+    root = Path(root)
+    own_robot = robot is None
+    robot = make_robot_from_spec("sim") if own_robot else robot
+    if own_robot or not robot.is_connected:
+        robot.connect()
+    simulated = is_simulated(robot)
+    recording = {"seed": seed, "robot": getattr(robot, "name", type(robot).__name__), "table_height": DEFAULT_TABLE_HEIGHT}
+    writer = HapticDatasetWriter.open_or_create(root, "demo", recording=recording, commit_every=1)
+    t0 = time.perf_counter()
+    recorded = 0
+    interrupted = False
+    self_paced = realtime or not simulated
+    try:
+        with writer, sigterm_as_interrupt():
+            try:
+                for sponge in sponges:
+                    index = writer.num_episodes
+                    paced = PacedRobot(robot) if self_paced else robot
+                    if simulated:
+                        robot.set_sponge(sponge)
+                    elif prompt is not None:
+                        prompt(f"mount sponge {sponge.name or sponge}, then press Enter")
+                    exploration = explore(paced)
+                    config = DemonstratorConfig(**{**(demonstrator or {}), "seed": demo_seed(seed, index)})
+                    wipe = demonstrate(paced, config)
+                    episode = Episode.concat([exploration, wipe])
+                    extra = {"demonstrator": dataclasses.asdict(config)} if simulated else {}
+                    if self_paced:
+                        report = paced.pacer.report()
+                        extra["pacing"] = report.to_json() if report else None
+                    writer.add_episode(episode, sponge, extra)
+                    recorded += 1
+                    if on_episode is not None:
+                        on_episode(index, episode, sponge)
+            except KeyboardInterrupt:
+                interrupted = True
+    finally:
+        if own_robot:
+            robot.disconnect()
     return RecordSummary(root, recorded, writer.num_episodes, time.perf_counter() - t0, interrupted)

@@ -90,15 +90,62 @@ def explore(
 ) -> None:
     """Record M exploration episodes (press + lateral, 400 frames at 100 Hz) on random sponges."""
     from hapticlog.recording import record_exploration
-    from hapticlog.sponges import random_sponge
 
     with rerun_sink("hapticlog_explore", rerun, rrd) as log:
-        on_episode = None if log is None else (lambda i, ep: log(i, ep, random_sponge(seed, i)))
         with progress_bar("explore", episodes) as update:
             summary = record_exploration(
                 root, episodes, seed, workers=workers, resume=resume, gui=gui, commit_every=commit_every,
-                on_episode=on_episode, progress=update,
+                on_episode=log, progress=update,
             )
+    typer.echo(summary.line())
+    if summary.interrupted:
+        raise typer.Exit(130)
+
+
+def parse_options(pairs: list[str]) -> dict:
+    """`key=value` pairs (values parsed as JSON where they can be, else kept as strings)."""
+    import json
+
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise HapticlogError(f"expected key=value, got {pair!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
+@app.command("demo")
+def demo(
+    root: RootOpt,
+    sponges: Annotated[str, typer.Option("--sponges", help="'all', grid names (k1-f1,k4-f3) or k=300:mu=1.5[:spin=0.4].")] = "all",
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the demonstrator's human-like variability.")] = 0,
+    robot: Annotated[str, typer.Option("--robot", help="'sim' or a LeRobot robot config type.")] = "sim",
+    robot_option: Annotated[list[str], typer.Option("--robot-option", help="key=value field of the robot config (repeatable).")] = [],  # noqa: B006
+    demonstrator_option: Annotated[
+        list[str], typer.Option("--demonstrator-option", help="key=value field of DemonstratorConfig, e.g. radius=0.06 (repeatable).")
+    ] = [],  # noqa: B006
+    realtime: Annotated[bool, typer.Option("--realtime", help="Pace the simulator at 100 Hz (a real robot always is).")] = False,
+    rerun: RerunOpt = False,
+    rrd: RrdOpt = None,
+) -> None:
+    """Record, per sponge, an exploration then a 20 s kinaesthetic wiping demonstration (2400 frames)."""
+    from hapticlog.recording import make_robot_from_spec, record_demos
+    from hapticlog.sponges import parse_sponges
+
+    try:
+        chosen = parse_sponges(sponges)
+    except ValueError as err:
+        raise HapticlogError(str(err)) from None
+    arm = make_robot_from_spec(robot, parse_options(robot_option))
+    with rerun_sink("hapticlog_demo", rerun, rrd) as log:
+        summary = record_demos(
+            root, chosen, seed, robot=arm, demonstrator=parse_options(demonstrator_option), realtime=realtime,
+            on_episode=log, prompt=lambda msg: typer.prompt(msg, default="", show_default=False),
+        )
     typer.echo(summary.line())
     if summary.interrupted:
         raise typer.Exit(130)
