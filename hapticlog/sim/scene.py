@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 import tempfile
 
 import numpy as np
@@ -84,9 +83,8 @@ def _robot_urdf() -> str:
     data = pybullet_data.getDataPath()
     with open(os.path.join(data, "kuka_iiwa", "model.urdf")) as f:
         src = f.read()
-    # The arm never needs to collide (only the sponge touches the table): drop its collision meshes,
-    # which otherwise cost an AABB update per link per physics step even with an empty mask.
-    src = re.sub(r"<collision>.*?</collision>", "", src, flags=re.S)
+    # The arm's collision meshes stay (masked out below): PyBullet derives link inertia from them
+    # unless URDF_USE_INERTIA_FROM_FILE is set, and the servo/friction behaviour here is tuned on it.
     src = src.replace('filename="meshes/', f'filename="{os.path.join(data, "kuka_iiwa", "meshes")}/')
     sx, sy, sz = SPONGE_SIZE
     m = SPONGE_MASS
