@@ -560,6 +560,8 @@ def split_frames(
             )
         e, how = int(over[0]), f"first contact (|fz| > {contact_threshold:g} N)"
 
+    if kind == "exploration" and demo_start is not None:
+        raise HapticlogError("--demo-start was given for an exploration, which has no wipe; drop it or use --kind demo")
     d: int | None = None
     if demo_start is not None:
         d, dhow = _frame_at(demo_start, "--demo-start", n), "demo_start"

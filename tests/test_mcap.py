@@ -198,6 +198,8 @@ def test_split_flags_and_default_action(demo_bag, demo_resampled, demo_import):
         mcap_io.split_frames(full, demo_start=10.0)
     with pytest.raises(HapticlogError, match="past the end of the recording"):
         mcap_io.split_frames(full, explore_start=100.0)
+    with pytest.raises(HapticlogError, match="--demo-start was given for an exploration"):
+        mcap_io.split_frames(full, kind="exploration", demo_start=5.0)
     # forced exploration of a demo-length bag: 400 frames from first contact, the rest dropped (noted)
     ep, kind, split, notes = mcap_io.split_frames(full, kind="exploration")
     assert kind == "exploration" and len(ep) == EXPLORATION_FRAMES and split["explore_start_frame"] == demo_import.meta["explore_start_frame"]
