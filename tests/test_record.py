@@ -108,3 +108,25 @@ def test_sigterm_midway_then_resume_equals_unbroken_run(tmp_path, explore20):
     np.testing.assert_array_equal(resumed.exploration_forces(), unbroken.exploration_forces())
     assert resumed.sponges == unbroken.sponges
     assert LeRobotDataset("hapticlog/killed", root=root).num_frames == 8000
+
+
+def test_record_demo_episodes_and_append(tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root = tmp_path / "demos"
+    result = runner.invoke(app, ["record", "demo", "--root", str(root), "--sponges", "k1-f1,k4-f3", "--seed", "0"])
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(app, ["record", "demo", "--root", str(root), "--sponges", "k1-f1"])
+    assert result.exit_code == 0, result.output
+    ds = LeRobotDataset("hapticlog/demos", root=root)
+    assert ds.num_episodes == 3 and ds.num_frames == 3 * 2400
+    assert [ds[i]["task"] for i in (0, 399, 400, 2399)] == ["press", "lateral", "wipe", "wipe"]
+    demos = HapticDataset.open(root, kind="demo")
+    assert [s.name for s in demos.sponges] == ["k1-f1", "k4-f3", "k1-f1"]
+    assert demos.episodes_of_sponge("k1-f1") == [0, 2]
+    wipe_fz = demos.episode(0).force[700:, 2].mean(), demos.episode(1).force[700:, 2].mean()
+    assert wipe_fz[0] > wipe_fz[1] > 0, "a soft smooth sponge is pressed harder than a stiff rough one"
+    # the repeated sponge is a new demonstration (own variability seed), not a copy
+    assert not np.array_equal(demos.episode(0).state[400:], demos.episode(2).state[400:])
+    result = runner.invoke(app, ["record", "demo", "--root", str(root), "--sponges", "k9-f9"])
+    assert result.exit_code != 0 and "unknown sponge 'k9-f9'" in str(result.exception)
