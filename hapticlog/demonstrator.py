@@ -5,7 +5,7 @@ the normal direction while maintaining a smooth motion", with less force for a s
 This model does the same through what it feels, never through the sponge's parameters:
 
 * it holds still for `settle_time`, then lowers the sponge until it feels contact and remembers where that happened (z_c);
-* it estimates the stiffness online from force vs. depth, k_hat = sum(F d) / sum(d^2), and the
+* it estimates the stiffness online from force vs. depth (least-squares slope of F = k d + b), and the
   friction from the ratio of tangential to normal force while sliding,
   mu_hat = (sum |F_t| + w0 mu0) / (sum F_n + w0), both with weak priors;
 * it wants the normal force F* = 1 / (1/F_k + 1/F_mu) with F_k = F_max (k_ref/k_hat)^alpha (less for
@@ -57,7 +57,8 @@ class DemonstratorConfig:
     mu_prior: float = 1.0
     mu_prior_weight: float = 20.0  # N*frames of pseudo-evidence for mu_prior
     min_slide_speed: float = 0.01  # m/s, friction samples only while sliding
-    min_depth: float = 0.0005  # m, stiffness samples only beyond this depth
+    max_sample_speed: float = 0.002  # m/s, stiffness samples only while the depth changes slowly
+    min_depth_spread: float = 0.0001  # m, std of depth needed before the affine stiffness fit is used
     # Admittance loop on the press depth.
     gain: float = 5.0  # 1/s
     max_depth_rate: float = 0.02  # m/s
@@ -91,10 +92,12 @@ class SimulatedDemonstrator:
         self.theta = 0.0
         self.f_target = None  # low-passed F*
         self.f_ref = 0.0
-        self._sfd = self._sdd = 0.0  # stiffness least squares
+        self._n = 0  # stiffness least squares over contact frames
+        self._sd = self._sf = self._sfd = self._sdd = 0.0
         self._sft = self._sfn = 0.0  # friction evidence
         self._prev_xy: np.ndarray | None = None
         self._armed = False
+        self._prev_z: float | None = None
         rng = np.random.default_rng(c.seed)
         on = 1.0 if c.variability else 0.0
         # Tremor: three sinusoids per axis at random 8-12 Hz frequencies and phases.
@@ -108,7 +111,14 @@ class SimulatedDemonstrator:
     # -- what the demonstrator feels ------------------------------------------------------------
     @property
     def k_hat(self) -> float:
-        return self._sfd / self._sdd if self._sdd > 0 else self.cfg.k_prior
+        """Slope of force vs. depth, F = k d + b (the offset b absorbs where exactly contact was
+        detected); through the origin while the depth has not varied enough; else the prior."""
+        n, sd, sf, sdd, sdf = self._n, self._sd, self._sf, self._sdd, self._sfd
+        if n > 10:
+            var = sdd / n - (sd / n) ** 2
+            if var > self.cfg.min_depth_spread**2:
+                return max((sdf / n - sd * sf / n**2) / var, 1.0)
+        return sdf / sdd if sdd > 0 else self.cfg.k_prior
 
     @property
     def mu_hat(self) -> float:
@@ -146,7 +156,13 @@ class SimulatedDemonstrator:
 
         # Feel: stiffness from force vs. depth, friction from tangential/normal force while sliding.
         depth = self.z_contact - pos[2]
-        if depth > c.min_depth and fn > c.contact_threshold:
+        vz = 0.0 if self._prev_z is None else (pos[2] - self._prev_z) / _DT
+        self._prev_z = float(pos[2])
+        # Quasi-static samples only: while the depth changes fast, contact damping adds force.
+        if fn > c.contact_threshold and abs(vz) < c.max_sample_speed:
+            self._n += 1
+            self._sd += depth
+            self._sf += fn
             self._sfd += fn * depth
             self._sdd += depth * depth
         if self._prev_xy is not None and fn > c.contact_threshold:

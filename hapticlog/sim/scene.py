@@ -58,7 +58,12 @@ HOME_CLEARANCE = 0.003  # sponge bottom above the table at home, m
 DAMPING_RATIO = 1.0
 DAMPING_REF_MASS = 1.0  # kg
 MOTOR_MAX_TORQUE = 1000.0  # N m per joint; position servo effort limit (stiff, sim-only)
-SOLVER_ITERATIONS = 20  # sequential-impulse iterations; 10 mis-resolved friction vs. servo rows
+SOLVER_ITERATIONS = 20  # sequential-impulse iterations (early exit at SOLVER_RESIDUAL); 10 mis-resolved friction
+# With more than ~250 N of possible drag (mu * normal force, e.g. k = 1000, mu = 8) 20 iterations
+# mis-resolve friction (k=1000, mu=8 read |fx|/fz = 3 with 400 N of spurious fy); 50 get it right
+# but cost ~30 % more on every episode, so they are used only while mu * |F_n| exceeds HARD_DRAG_N.
+SOLVER_ITERATIONS_HARD = 50
+HARD_DRAG_N = 150.0
 SOLVER_RESIDUAL = 1e-4  # early exit of the solver; same friction accuracy as 1e-7, ~20% faster
 POSITION_GAIN = 0.1  # PyBullet POSITION_CONTROL positionGain (its default; 0.3-1 fights friction rows)
 IK_ITERATIONS = 5
@@ -142,6 +147,7 @@ class WipingScene:
             deterministicOverlappingPairs=1,
             physicsClientId=c,
         )
+        self._iterations = SOLVER_ITERATIONS
         self.robot = self._load_robot(c)
         th = self.table_height
         hx, hy = TABLE_HALF_EXTENTS
@@ -244,6 +250,7 @@ class WipingScene:
         )
         self._target = self.home_position.copy()
         self._ik_node = 0
+        self._set_iterations(SOLVER_ITERATIONS)
         for _ in range(self.substeps):
             p.stepSimulation(physicsClientId=c)
         self.tare()
@@ -276,8 +283,15 @@ class WipingScene:
             self.robot, self._joints, p.POSITION_CONTROL, targetPositions=q,
             forces=self._forces, positionGains=self._kp, physicsClientId=c,
         )
+        fn = abs(p.getJointState(self.robot, FT_JOINT, physicsClientId=c)[2][2])
+        self._set_iterations(SOLVER_ITERATIONS_HARD if self.lateral_friction * fn > HARD_DRAG_N else SOLVER_ITERATIONS)
         for _ in range(self.substeps):
             p.stepSimulation(physicsClientId=c)
+
+    def _set_iterations(self, n: int) -> None:
+        if n != self._iterations:
+            p.setPhysicsEngineParameter(numSolverIterations=n, physicsClientId=self.client)
+            self._iterations = n
 
     def _clear_ik_cache(self, keep=None) -> None:
         """Node 0 is home; `keep` (the current solution) becomes node 1 when clearing mid-path."""
