@@ -1,0 +1,688 @@
+"""Training of the haptic_lfd policy: step 1 (VAE pre-training on explorations), step 2 (motion
+decoder on a few demonstrations, frozen encoder) and the no-pre-training baseline (encoder and
+motion decoder trained jointly on the demonstrations).
+
+The core trains K independent models in one loop: each layer's weights are stacked into a
+(K, in, out) tensor and applied with torch.baddbmm, the per-model losses are summed (so each
+model's gradient is exactly its own) and Adam, being element-wise, updates them independently.
+Every random draw (initial weights, latent noise, dropout masks, minibatch order) comes from
+per-model generators seeded from the model's seed only, so a model trained in a batch of K
+gets the same initial weights and noise as the same model trained alone; measured agreement of
+the results is tested in tests/test_training.py.
+
+Public API:
+    pretrain(forces, out_dir, epochs=None, seed=0, ...) -> Path
+    pretrain_batched(forces_list, out_dirs, seeds, ...) -> list[Path]
+    train_lfd(encoder_dir | None, demo_forces, demo_motion, out_dir, epochs=None, seed=0, ...) -> Path
+    train_lfd_batched(encoder_dirs, demo_forces_list, demo_motion_list, out_dirs, seeds, ...) -> list[Path]
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from hapticlog.errors import HapticlogError
+
+if TYPE_CHECKING:
+    import torch
+
+LOSS_HISTORY_FILE = "loss_history.json"
+LOSS_CURVE_FILE = "loss_curve.png"
+_NOISE_CHUNK = 256  # steps of noise drawn at once per model (part of the reproducibility contract)
+
+
+# ------------------------------------------------------------------------------------------------
+# Input checks (HapticlogError with one sentence)
+# ------------------------------------------------------------------------------------------------
+def _plugin():
+    import lerobot_policy_haptic_lfd as plugin
+
+    return plugin
+
+
+def _as_forces(forces: Any, config, what: str = "exploration wrench") -> np.ndarray:
+    f = np.asarray(forces)
+    want = (config.exploration_frames, config.force_channels)
+    if f.ndim != 3 or f.shape[1:] != want:
+        raise HapticlogError(
+            f"{what} must have shape (episodes, {want[0]}, {want[1]}) "
+            f"({want[0]} frames of fx,fy,fz,tx,ty,tz), got {tuple(f.shape)}"
+        )
+    if f.shape[0] == 0:
+        raise HapticlogError(f"{what} has no episodes")
+    if not np.isfinite(f).all():
+        raise HapticlogError(f"{what} contains NaN or inf values")
+    return f.astype(np.float32, copy=False)
+
+
+def _as_motion(motion: Any, config, n: int) -> np.ndarray:
+    m = np.asarray(motion)
+    want = (config.motion_frames, config.motion_channels)
+    if m.ndim != 3 or m.shape[1:] != want:
+        raise HapticlogError(
+            f"demonstrated motion must have shape (episodes, {want[0]}, {want[1]}) (x,y,z in m), "
+            f"got {tuple(m.shape)}"
+        )
+    if m.shape[0] != n:
+        raise HapticlogError(f"{n} demonstration explorations but {m.shape[0]} demonstrated motions")
+    if not np.isfinite(m).all():
+        raise HapticlogError("demonstrated motion contains NaN or inf values")
+    return m.astype(np.float32, copy=False)
+
+
+def load_checkpoint(path: str | Path):
+    """(policy, preprocessor, postprocessor) of a haptic_lfd checkpoint folder, on CPU, eval mode.
+    Raises HapticlogError for a missing folder or a checkpoint of another policy type."""
+    plugin = _plugin()
+    from lerobot.policies.factory import make_pre_post_processors
+
+    path = Path(path)
+    if not path.is_dir():
+        raise HapticlogError(f"policy checkpoint {path} does not exist")
+    try:
+        plugin.check_checkpoint_type(path)
+        policy = plugin.HapticLfdPolicy.from_pretrained(path)
+        pre, post = make_pre_post_processors(policy.config, pretrained_path=str(path))
+    except plugin.HapticLfdError as err:
+        raise HapticlogError(str(err)) from None
+    policy.to("cpu").eval()
+    return policy, pre, post
+
+
+def _minmax_step(pipeline):
+    plugin = _plugin()
+    from lerobot_policy_haptic_lfd.processor_haptic_lfd import HapticMinMaxScaleStep
+
+    del plugin
+    for step in pipeline.steps:
+        if isinstance(step, HapticMinMaxScaleStep):
+            return step
+    raise HapticlogError("checkpoint pre-processor has no haptic_lfd min-max step")
+
+
+# ------------------------------------------------------------------------------------------------
+# Batched core
+# ------------------------------------------------------------------------------------------------
+def _generator(seed: int, purpose: int):
+    import torch
+
+    state = np.random.SeedSequence([int(seed) & 0xFFFFFFFF, purpose]).generate_state(2, dtype=np.uint32)
+    return torch.Generator().manual_seed(int(state[0]) << 32 | int(state[1]))
+
+
+class _Noise:
+    """Per-model stream of standard-normal or uniform draws of a fixed per-step shape, generated
+    _NOISE_CHUNK steps at a time; stream k depends only on (seed_k, purpose)."""
+
+    def __init__(self, seeds: Sequence[int], purpose: int, shape: tuple[int, ...], kind: str):
+        self.gens = [_generator(s, purpose) for s in seeds]
+        self.shape, self.kind = shape, kind
+        self.buf = None
+        self.pos = _NOISE_CHUNK
+
+    def next(self):
+        import torch
+
+        if self.pos == _NOISE_CHUNK:
+            draw = torch.randn if self.kind == "normal" else torch.rand
+            self.buf = torch.stack([draw((_NOISE_CHUNK, *self.shape), generator=g) for g in self.gens], 1)
+            self.pos = 0
+        out = self.buf[self.pos]
+        self.pos += 1
+        return out  # (K, *shape)
+
+
+def _init_policies(config, seeds: Sequence[int]):
+    import torch
+
+    plugin = _plugin()
+    out = []
+    for s in seeds:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(int(s))
+            out.append(plugin.HapticLfdPolicy(config).to("cpu"))
+    return out
+
+
+def _stack(policies, layer: str):
+    import torch
+
+    w = torch.stack([getattr(p, layer).weight.detach().T.contiguous() for p in policies]).clone()
+    b = torch.stack([getattr(p, layer).bias.detach() for p in policies]).clone()
+    return w.requires_grad_(True), b.requires_grad_(True)
+
+
+def _unstack_into(policies, layer: str, w, b) -> None:
+    import torch
+
+    with torch.no_grad():
+        for k, p in enumerate(policies):
+            getattr(p, layer).weight.copy_(w[k].T)
+            getattr(p, layer).bias.copy_(b[k])
+
+
+def _lin(x, w, b):
+    import torch
+
+    return torch.baddbmm(b.unsqueeze(1), x, w)
+
+
+def _act(name: str, x):
+    from lerobot_policy_haptic_lfd.modeling_haptic_lfd import activation
+
+    return activation(name, x)
+
+
+def _dropout_mask(u, p: float):
+    """Inverted dropout mask from uniforms u: keep with prob 1-p, scaled by 1/(1-p)."""
+    if p <= 0:
+        return None
+    return (u >= p).to(u.dtype) / (1.0 - p)
+
+
+def _progress(total: int, desc: str, enabled: bool):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, disable=not enabled, mininterval=0.5, leave=False)
+
+
+@dataclass
+class _Result:
+    policies: list
+    history: np.ndarray  # (epochs, K) mean loss per epoch
+    parts: dict[str, np.ndarray]
+    seconds: float
+
+
+def _pretrain_core(config, x, seeds, epochs: int, batch_size: int, lr: float, progress: bool) -> _Result:
+    """x: (K, M, 2400) scaled explorations (same M for every model)."""
+    import torch
+
+    K, M, D = x.shape
+    L = config.latent_dim
+    policies = _init_policies(config, seeds)
+    we, be = _stack(policies, "encoder")
+    wd, bd = _stack(policies, "haptic_decoder")
+    opt = torch.optim.Adam([we, be, wd, bd], lr=lr)
+    bs = min(batch_size, M)
+    n_batches = math.ceil(M / bs)
+    perm_gens = [_generator(s, 3) for s in seeds]
+    eps_noise = _Noise(seeds, 1, (bs, L), "normal")
+    drop_noise = _Noise(seeds, 2, (bs, L), "uniform")
+    hist = torch.zeros(epochs, K)
+    rec_hist, kl_hist = torch.zeros(epochs, K), torch.zeros(epochs, K)
+    rows = torch.arange(K)[:, None]
+    t0 = time.perf_counter()
+    with _progress(epochs, "pre-train VAE", progress) as bar:
+        for e in range(epochs):
+            perms = torch.stack([torch.randperm(M, generator=g) for g in perm_gens])
+            ep_loss = torch.zeros(K)
+            ep_rec, ep_kl = torch.zeros(K), torch.zeros(K)
+            for i in range(n_batches):
+                idx = perms[:, i * bs : (i + 1) * bs]
+                xb = x[rows, idx]  # (K, B, D)
+                B = xb.shape[1]
+                h = _lin(xb, we, be)
+                mu, logvar = h[..., :L], h[..., L:]
+                z = mu + torch.exp(0.5 * logvar) * eps_noise.next()[:, :B]
+                mask = _dropout_mask(drop_noise.next()[:, :B], config.vae_decoder_dropout)
+                if mask is not None:
+                    z = z * mask
+                rec = _act(config.vae_output_activation, _lin(z, wd, bd))
+                err = (rec - xb).pow(2)
+                mse = err.sum(-1) if config.vae_reconstruction_reduction == "sum" else err.mean(-1)
+                kl = -0.5 * torch.sum(1 + logvar - mu.pow(2) - logvar.exp(), dim=-1)
+                per_model = (config.kl_beta * kl + mse).mean(-1)  # (K,)
+                opt.zero_grad(set_to_none=True)
+                per_model.sum().backward()
+                opt.step()
+                with torch.no_grad():
+                    ep_loss += per_model.detach() * B
+                    ep_rec += mse.detach().sum(-1)
+                    ep_kl += kl.detach().sum(-1)
+            hist[e], rec_hist[e], kl_hist[e] = ep_loss / M, ep_rec / M, ep_kl / M
+            bar.update(1)
+    seconds = time.perf_counter() - t0
+    _unstack_into(policies, "encoder", we, be)
+    _unstack_into(policies, "haptic_decoder", wd, bd)
+    return _Result(
+        policies, hist.numpy(), {"reconstruction": rec_hist.numpy(), "kl": kl_hist.numpy()}, seconds
+    )
+
+
+def _lfd_step(config, x, y, coef, wm, bm, we, be, mu, std, eps, mask, need_enc_grad: bool):
+    """One step-2 forward pass with hand-written gradients (the hot loop: no autograd).
+
+    Per model k the loss is sum_n coef[k,n] * sum_d (act(z_n W + b)_d - y_nd)^2 with
+    coef = weight / (D * n_demos), i.e. the mean squared error over real demonstrations.
+    x: (K,N,2400) only used when need_enc_grad. mu/std: (K,N,L) (std None for the posterior mean).
+    Returns (per-model loss (K,), grads dict)."""
+    import torch
+
+    L = config.latent_dim
+    z = mu if std is None else mu + std * eps
+    zd = z if mask is None else z * mask
+    pre = torch.baddbmm(bm.unsqueeze(1), zd, wm)  # (K, N, D)
+    name = config.motion_output_activation
+    if name == "relu":
+        out = pre.clamp(min=0)
+    elif name == "sigmoid":
+        out = torch.sigmoid(pre)
+    else:
+        out = pre
+    diff = out - y if out is not pre else pre.sub_(y)
+    loss = (torch.linalg.vector_norm(diff, dim=-1).pow(2) * coef).sum(-1)  # (K,)
+    g = diff.mul_((2.0 * coef).unsqueeze(-1))  # dL/dout, in place
+    if name == "relu":
+        g = g.mul_(pre > 0) if out is not pre else g
+    elif name == "sigmoid":
+        g = g.mul_(out * (1 - out))
+    grads = {"wm": torch.bmm(zd.transpose(1, 2), g), "bm": g.sum(1)}
+    if need_enc_grad:
+        dz = torch.bmm(g, wm.transpose(1, 2))
+        if mask is not None:
+            dz = dz * mask
+        dlogvar = torch.zeros_like(dz) if std is None else dz * eps * std * 0.5
+        dh = torch.cat([dz, dlogvar], -1)
+        grads["we"] = torch.bmm(x.transpose(1, 2), dh)
+        grads["be"] = dh.sum(1)
+    del L
+    return loss, grads
+
+
+def _lfd_core(
+    config,
+    policies,
+    x,
+    y,
+    weight,
+    seeds,
+    epochs: int,
+    lr: float,
+    joint: bool,
+    progress: bool,
+) -> _Result:
+    """x: (K, N, 2400) scaled explorations, y: (K, N, 6000) scaled motions, weight: (K, N) 1 for a
+    real demonstration and 0 for padding. Frozen encoder unless `joint`. Adam (fused, CPU) on
+    hand-computed gradients."""
+    import torch
+
+    K, N, _ = x.shape
+    L = config.latent_dim
+    with torch.no_grad():
+        wm, bm = (t.detach() for t in _stack(policies, "motion_decoder"))
+        we, be = (t.detach() for t in _stack(policies, "encoder"))
+    params = {"wm": wm, "bm": bm}
+    if joint:
+        params.update(we=we, be=be)
+    for t in params.values():
+        t.grad = torch.zeros_like(t)
+    opt = torch.optim.Adam(list(params.values()), lr=lr, fused=True)
+    sample = config.lfd_train_latent == "sample"
+    eps_noise = _Noise(seeds, 11, (N, L), "normal")
+    drop_noise = _Noise(seeds, 12, (N, L), "uniform")
+    coef = weight / (weight.sum(-1, keepdim=True) * y.shape[-1])  # (K, N)
+    if not joint:
+        h = _lin(x, we, be)
+        mu_fixed, std_fixed = h[..., :L], torch.exp(0.5 * h[..., L:])
+    hist = torch.zeros(epochs, K)
+    t0 = time.perf_counter()
+    update_every = max(1, epochs // 200)
+    with torch.no_grad(), _progress(epochs, "train motion decoder", progress) as bar:
+        for e in range(epochs):
+            if joint:
+                h = _lin(x, we, be)
+                mu, std = h[..., :L], torch.exp(0.5 * h[..., L:])
+            else:
+                mu, std = mu_fixed, std_fixed
+            eps = eps_noise.next()
+            mask = _dropout_mask(drop_noise.next(), config.motion_decoder_dropout)
+            loss, grads = _lfd_step(
+                config, x, y, coef, wm, bm, we, be, mu, std if sample else None, eps, mask, joint
+            )
+            for name, t in params.items():
+                t.grad.copy_(grads[name])
+            opt.step()
+            hist[e] = loss
+            if (e + 1) % update_every == 0 or e + 1 == epochs:
+                bar.update((e + 1) - bar.n)
+    seconds = time.perf_counter() - t0
+    _unstack_into(policies, "motion_decoder", wm, bm)
+    if joint:
+        _unstack_into(policies, "encoder", we, be)
+    return _Result(policies, hist.numpy(), {}, seconds)
+
+
+class _threads:
+    """Run torch single-threaded (or with n threads) and restore the previous setting: these
+    matrices are tiny, and on a busy 2-core machine a second thread costs 10x in contention."""
+
+    def __init__(self, n: int | None):
+        self.n = n
+
+    def __enter__(self):
+        import torch
+
+        self.prev = torch.get_num_threads()
+        if self.n:
+            torch.set_num_threads(self.n)
+
+    def __exit__(self, *exc):
+        import torch
+
+        torch.set_num_threads(self.prev)
+
+
+# ------------------------------------------------------------------------------------------------
+# Saving
+# ------------------------------------------------------------------------------------------------
+def _save(policy, stats, out_dir: Path, history: dict[str, Any], losses: dict[str, np.ndarray]) -> Path:
+    from lerobot.policies.factory import make_pre_post_processors
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    policy.eval()
+    policy.save_pretrained(out_dir)
+    pre, post = make_pre_post_processors(policy.config, dataset_stats=stats)
+    pre.save_pretrained(out_dir)
+    post.save_pretrained(out_dir)
+    record = dict(history)
+    record["loss"] = {k: [float(v) for v in arr] for k, arr in losses.items()}
+    (out_dir / LOSS_HISTORY_FILE).write_text(json.dumps(record, indent=1))
+    _plot(out_dir / LOSS_CURVE_FILE, losses, history.get("stage", ""))
+    return out_dir
+
+
+def _plot(path: Path, losses: dict[str, np.ndarray], title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(losses), figsize=(5 * len(losses), 3.5), squeeze=False)
+    for ax, (name, arr) in zip(axes[0], losses.items(), strict=True):
+        ax.plot(np.arange(1, len(arr) + 1), arr)
+        ax.set_xlabel("epoch")
+        ax.set_ylabel(name)
+        if np.all(np.asarray(arr) > 0):
+            ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"haptic_lfd {title}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _scaled(pre, forces: np.ndarray, motion: np.ndarray | None = None):
+    import torch
+
+    batch = {"observation.force": torch.from_numpy(np.ascontiguousarray(forces))}
+    if motion is not None:
+        batch["action"] = torch.from_numpy(np.ascontiguousarray(motion))
+    out = pre(batch)
+    f = out["observation.force"].reshape(len(forces), -1).float()
+    m = out["action"].reshape(len(motion), -1).float() if motion is not None else None
+    return f, m
+
+
+def _wrap(fn):
+    """Run fn turning the plugin's HapticLfdError into a HapticlogError."""
+    plugin = _plugin()
+    try:
+        return fn()
+    except plugin.HapticLfdError as err:
+        raise HapticlogError(str(err)) from None
+
+
+# ------------------------------------------------------------------------------------------------
+# Step 1
+# ------------------------------------------------------------------------------------------------
+def pretrain(
+    forces: np.ndarray,
+    out_dir: str | Path,
+    epochs: int | None = None,
+    seed: int = 0,
+    *,
+    batch_size: int | None = None,
+    lr: float | None = None,
+    config_overrides: dict[str, Any] | None = None,
+    progress: bool = True,
+) -> Path:
+    """Step 1: train the haptic VAE on raw exploration wrenches (M, 400, 6) in N / N·m and save a
+    checkpoint folder (stage "pretrain") at out_dir. Defaults: the paper's 200 epochs, lr 1e-4."""
+    return pretrain_batched(
+        [forces], [out_dir], [seed], epochs=epochs, batch_size=batch_size, lr=lr,
+        config_overrides=config_overrides, progress=progress,
+    )[0]
+
+
+def pretrain_batched(
+    forces_list: Sequence[np.ndarray],
+    out_dirs: Sequence[str | Path],
+    seeds: Sequence[int],
+    *,
+    epochs: int | None = None,
+    batch_size: int | None = None,
+    lr: float | None = None,
+    config_overrides: dict[str, Any] | None = None,
+    progress: bool = True,
+    threads: int | None = 1,
+) -> list[Path]:
+    """K independent pre-trainings (one per forces array / out_dir / seed) in as few batched loops
+    as possible: models whose datasets have the same number of explorations train together."""
+    import torch
+
+    plugin = _plugin()
+    if not (len(forces_list) == len(out_dirs) == len(seeds)) or not seeds:
+        raise HapticlogError("pretrain_batched needs as many force arrays, output folders and seeds")
+    config = _wrap(lambda: plugin.HapticLfdConfig(device="cpu", **(config_overrides or {})))
+    epochs = config.pretrain_epochs if epochs is None else int(epochs)
+    batch_size = config.pretrain_batch_size if batch_size is None else int(batch_size)
+    lr = config.pretrain_lr if lr is None else float(lr)
+    if epochs < 1 or batch_size < 1:
+        raise HapticlogError("epochs and batch size must be at least 1")
+    config.pretrain_epochs, config.pretrain_batch_size, config.pretrain_lr = epochs, batch_size, lr
+    config.stage = "pretrain"
+    forces_list = [_as_forces(f, config) for f in forces_list]
+
+    stats, scaled = [], []
+    for f in forces_list:
+        st = _wrap(lambda f=f: plugin.compute_stats(config, forces=f))
+        pre, _ = plugin.make_haptic_lfd_pre_post_processors(config, dataset_stats=st)
+        stats.append(st)
+        scaled.append(_wrap(lambda pre=pre, f=f: _scaled(pre, f)[0]))
+
+    groups: dict[int, list[int]] = {}
+    for k, f in enumerate(forces_list):
+        groups.setdefault(len(f), []).append(k)
+    out: list[Path | None] = [None] * len(seeds)
+    for idx in groups.values():
+        x = torch.stack([scaled[k] for k in idx])
+        with _threads(threads):
+            res = _pretrain_core(config, x, [seeds[k] for k in idx], epochs, batch_size, lr, progress)
+        for j, k in enumerate(idx):
+            hist = {
+                "stage": "pretrain",
+                "seed": int(seeds[k]),
+                "epochs": epochs,
+                "batch_size": batch_size,
+                "lr": lr,
+                "explorations": len(forces_list[k]),
+                "train_seconds_batch": res.seconds,
+                "models_in_batch": len(idx),
+            }
+            losses = {
+                "loss": res.history[:, j],
+                "reconstruction": res.parts["reconstruction"][:, j],
+                "kl": res.parts["kl"][:, j],
+            }
+            out[k] = _save(res.policies[j], stats[k], Path(out_dirs[k]), hist, losses)
+    return [p for p in out if p is not None]
+
+
+# ------------------------------------------------------------------------------------------------
+# Step 2
+# ------------------------------------------------------------------------------------------------
+def train_lfd(
+    encoder_dir: str | Path | None,
+    demo_forces: np.ndarray,
+    demo_motion: np.ndarray,
+    out_dir: str | Path,
+    epochs: int | None = None,
+    seed: int = 0,
+    *,
+    lr: float | None = None,
+    config_overrides: dict[str, Any] | None = None,
+    progress: bool = True,
+) -> Path:
+    """Step 2: with encoder_dir, load that pre-trained checkpoint, freeze its encoder and train
+    the motion decoder on the demonstrations (raw wrench (N, 400, 6), motion (N, 2000, 3) in m);
+    with encoder_dir=None, the no-pre-training baseline trains encoder and motion decoder jointly
+    on the demonstrations only. Saves a checkpoint folder at out_dir."""
+    return train_lfd_batched(
+        [encoder_dir], [demo_forces], [demo_motion], [out_dir], [seed], epochs=epochs, lr=lr,
+        config_overrides=config_overrides, progress=progress,
+    )[0]
+
+
+def train_lfd_batched(
+    encoder_dirs: Sequence[str | Path | None],
+    demo_forces_list: Sequence[np.ndarray],
+    demo_motion_list: Sequence[np.ndarray],
+    out_dirs: Sequence[str | Path] | None,
+    seeds: Sequence[int],
+    *,
+    epochs: int | None = None,
+    lr: float | None = None,
+    config_overrides: dict[str, Any] | None = None,
+    progress: bool = True,
+    save: bool = True,
+    threads: int | None = 1,
+):
+    """K independent step-2 trainings in one loop (model k: encoder_dirs[k], its demonstrations,
+    seeds[k]). Either every encoder_dir is a checkpoint (frozen encoders) or every one is None (the
+    joint baseline). Demonstration counts may differ: shorter sets are padded and masked out of
+    the loss. Returns the saved folders, or the policies themselves when save=False."""
+    import torch
+
+    plugin = _plugin()
+    K = len(seeds)
+    if not K or not (len(encoder_dirs) == len(demo_forces_list) == len(demo_motion_list) == K):
+        raise HapticlogError("train_lfd_batched needs as many encoders, demo sets and seeds")
+    if out_dirs is not None and len(out_dirs) != K:
+        raise HapticlogError("train_lfd_batched needs one output folder per model")
+    joint_flags = {d is None for d in encoder_dirs}
+    if len(joint_flags) != 1:
+        raise HapticlogError("train_lfd_batched cannot mix pre-trained encoders and the no-pretrain baseline")
+    joint = joint_flags.pop()
+
+    policies, stats, base_configs = [], [], []
+    if joint:
+        config = _wrap(lambda: plugin.HapticLfdConfig(device="cpu", **(config_overrides or {})))
+        policies = _init_policies(config, seeds)
+        base_configs = [config] * K
+    else:
+        cache: dict[str, tuple] = {}
+        for k, d in enumerate(encoder_dirs):
+            key = str(Path(d).resolve())
+            if key not in cache:
+                cache[key] = load_checkpoint(d)
+            enc, enc_pre, _ = cache[key]
+            if enc.config.stage not in ("pretrain", "lfd"):
+                raise HapticlogError(
+                    f"{d} is a {enc.config.stage!r} checkpoint, not a pre-trained haptic encoder"
+                )
+            cfg = _wrap(lambda enc=enc: plugin.HapticLfdConfig(
+                **{**_config_kwargs(enc.config), **(config_overrides or {}), "device": "cpu"}
+            ))
+            # Same initial motion decoder as a fresh model with this seed; pre-trained encoder
+            # and haptic decoder copied bit for bit.
+            p = _init_policies(cfg, [seeds[k]])[0]
+            with torch.no_grad():
+                for layer in ("encoder", "haptic_decoder"):
+                    getattr(p, layer).load_state_dict(getattr(enc, layer).state_dict())
+            mm = _minmax_step(enc_pre)
+            stats.append({"observation.force": {"min": mm.force_min.clone(), "max": mm.force_max.clone()}})
+            policies.append(p)
+            base_configs.append(cfg)
+        config = base_configs[0]
+        for cfg in base_configs[1:]:
+            if _config_fields(cfg) != _config_fields(config):
+                raise HapticlogError("batched step-2 models must share one architecture and training config")
+
+    epochs = config.lfd_epochs if epochs is None else int(epochs)
+    lr = config.lfd_lr if lr is None else float(lr)
+    if epochs < 1:
+        raise HapticlogError("epochs must be at least 1")
+
+    xs, ys, ns = [], [], []
+    for k in range(K):
+        f = _as_forces(demo_forces_list[k], config, "demonstration exploration wrench")
+        m = _as_motion(demo_motion_list[k], config, len(f))
+        if joint:
+            st = _wrap(lambda f=f, m=m: plugin.compute_stats(config, forces=f, motion=m))
+            stats.append(st)
+        else:
+            st = stats[k]
+            st.update(_wrap(lambda m=m: plugin.compute_stats(config, motion=m)))
+        pre, _ = plugin.make_haptic_lfd_pre_post_processors(config, dataset_stats=st)
+        x, y = _wrap(lambda pre=pre, f=f, m=m: _scaled(pre, f, m))
+        xs.append(x)
+        ys.append(y)
+        ns.append(len(f))
+    n_max = max(ns)
+    x = torch.zeros(K, n_max, config.exploration_dim)
+    y = torch.zeros(K, n_max, config.motion_dim)
+    w = torch.zeros(K, n_max)
+    for k in range(K):
+        x[k, : ns[k]], y[k, : ns[k]], w[k, : ns[k]] = xs[k], ys[k], 1.0
+
+    with _threads(threads):
+        res = _lfd_core(config, policies, x, y, w, seeds, epochs, lr, joint, progress)
+    stage = "joint" if joint else "lfd"
+    for p in policies:
+        p.config.stage = stage
+        p.config.lfd_epochs, p.config.lfd_lr = epochs, lr
+        p.eval()
+    if not save:
+        return policies
+    out = []
+    for k, p in enumerate(policies):
+        hist = {
+            "stage": stage,
+            "seed": int(seeds[k]),
+            "epochs": epochs,
+            "lr": lr,
+            "demonstrations": ns[k],
+            "encoder_dir": None if joint else str(encoder_dirs[k]),
+            "train_seconds_batch": res.seconds,
+            "models_in_batch": K,
+        }
+        out.append(_save(p, stats[k], Path(out_dirs[k]), hist, {"motion_mse": res.history[:, k]}))
+    return out
+
+
+def _config_kwargs(config) -> dict[str, Any]:
+    """Constructor keyword arguments reproducing a HapticLfdConfig (features and device aside)."""
+    import dataclasses
+
+    skip = {"input_features", "output_features", "device", "pretrained_path"}
+    return {f.name: getattr(config, f.name) for f in dataclasses.fields(config) if f.init and f.name not in skip}
+
+
+def _config_fields(config) -> dict[str, Any]:
+    """The fields that must agree between models trained together in step 2 (pre-training
+    settings and bookkeeping may differ)."""
+    return {
+        k: v
+        for k, v in _config_kwargs(config).items()
+        if k not in ("stage", "tags", "repo_id") and not k.startswith("pretrain")
+    }
