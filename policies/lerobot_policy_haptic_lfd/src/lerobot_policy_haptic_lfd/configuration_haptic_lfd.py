@@ -80,6 +80,12 @@ class HapticLfdConfig(PreTrainedConfig):
     scale_low: float = 0.0
     scale_high: float = 0.9
 
+    # --- bookkeeping -------------------------------------------------------------------------
+    # Which training produced the weights: "untrained", "pretrain" (VAE only: the motion decoder
+    # is still random), "lfd" (frozen pre-trained encoder + motion decoder) or "joint" (encoder
+    # and motion decoder trained together on demonstrations, the no-pre-training baseline).
+    stage: str = "untrained"
+
     # --- inference ---------------------------------------------------------------------------
     n_action_steps: int = 2000  # select_action serves this many steps of one generated motion
 
@@ -98,6 +104,8 @@ class HapticLfdConfig(PreTrainedConfig):
         for name in ("lfd_train_latent", "inference_latent"):
             if getattr(self, name) not in _LATENT_MODES:
                 raise HapticLfdError(f"{name}={getattr(self, name)!r}: use one of {', '.join(_LATENT_MODES)}")
+        if self.stage not in ("untrained", "pretrain", "lfd", "joint"):
+            raise HapticLfdError(f"stage={self.stage!r}: use untrained, pretrain, lfd or joint")
         if self.vae_reconstruction_reduction not in ("sum", "mean"):
             raise HapticLfdError("vae_reconstruction_reduction must be 'sum' or 'mean'")
         if not 0 < self.n_action_steps <= self.motion_frames:
