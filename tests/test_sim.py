@@ -160,3 +160,24 @@ def test_set_sponge_changes_contact_parameters(robot):
     dyn = p.getDynamicsInfo(robot.scene.robot, 7, physicsClientId=robot.scene.client)
     assert dyn[1] == pytest.approx(2.0)  # lateral friction
     assert dyn[9] == pytest.approx(250.0)  # contact stiffness
+
+
+def test_ik_memo_does_not_change_results(monkeypatch):
+    import hapticlog.sim.scene as scene_mod
+    from hapticlog.exploration import explore
+
+    r = PyBulletIiwa(PyBulletIiwaConfig())
+    r.connect()
+    try:
+        r.set_sponge(GRID["k2-f3"])
+        cold = explore(r)  # every IK solved
+        warm = explore(r)  # every IK a memo hit
+        monkeypatch.setattr(scene_mod, "IK_CACHE_SIZE", 50)  # memo cleared many times mid-path
+        r.scene._clear_ik_cache()
+        churn = explore(r)
+        for ep in (warm, churn):
+            for field in ("force", "state", "action"):
+                np.testing.assert_array_equal(getattr(cold, field), getattr(ep, field))
+        assert len(r.scene._ik_q) <= 50
+    finally:
+        r.disconnect()

@@ -246,7 +246,7 @@ class WipingScene:
         p.resetBasePositionAndOrientation(self.table, self._table_pos, [0, 0, 0, 1], physicsClientId=c)
         p.setJointMotorControlArray(
             self.robot, self._joints, p.POSITION_CONTROL, targetPositions=self.home_q.tolist(),
-            forces=self._forces, physicsClientId=c,
+            forces=self._forces, positionGains=self._kp, physicsClientId=c,
         )
         self._target = self.home_position.copy()
         self._ik_node = 0
@@ -275,6 +275,7 @@ class WipingScene:
             )[:N_ARM_JOINTS]
             if len(self._ik_q) >= IK_CACHE_SIZE:
                 self._clear_ik_cache(keep=self._ik_q[self._ik_node])
+                key = (self._ik_node, tx, ty, tz)  # the kept current solution has a new node id
             node = len(self._ik_q)
             self._ik_q.append(q)
             hit = self._ik_cache[key] = (node, q)
