@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -130,3 +131,18 @@ def test_record_demo_episodes_and_append(tmp_path):
     assert not np.array_equal(demos.episode(0).state[400:], demos.episode(2).state[400:])
     result = runner.invoke(app, ["record", "demo", "--root", str(root), "--sponges", "k9-f9"])
     assert result.exit_code != 0 and "unknown sponge 'k9-f9'" in str(result.exception)
+
+
+def test_lerobot_dataset_viz_saves_an_rrd(explore20, tmp_path):
+    """LeRobot's own viewer script accepts the dataset (the issue's acceptance check)."""
+    import shutil
+
+    viz = shutil.which("lerobot-dataset-viz") or str(Path(sys.executable).with_name("lerobot-dataset-viz"))
+    result = subprocess.run(
+        [viz, "--repo-id", "hapticlog/x", "--root", str(explore20), "--episode-index", "0", "--save", "1",
+         "--output-dir", str(tmp_path), "--num-workers", "0"],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    rrds = list(tmp_path.glob("*.rrd"))
+    assert len(rrds) == 1 and rrds[0].stat().st_size > 10_000
