@@ -120,11 +120,15 @@ def _generator(seed: int, purpose: int):
 
 class _Noise:
     """Per-model stream of standard-normal or uniform draws of a fixed per-step shape, generated
-    _NOISE_CHUNK steps at a time; stream k depends only on (seed_k, purpose)."""
+    _NOISE_CHUNK steps at a time; stream k depends only on (seed_k, purpose, rows_k). With `rows`,
+    model k draws only rows_k leading rows (its real demonstrations) and the rest is zero padding,
+    so padding a model inside a batch does not change its noise."""
 
-    def __init__(self, seeds: Sequence[int], purpose: int, shape: tuple[int, ...], kind: str):
+    def __init__(self, seeds: Sequence[int], purpose: int, shape: tuple[int, ...], kind: str,
+                 rows: Sequence[int] | None = None):
         self.gens = [_generator(s, purpose) for s in seeds]
         self.shape, self.kind = shape, kind
+        self.rows = list(rows) if rows is not None else [shape[0]] * len(seeds)
         self.buf = None
         self.pos = _NOISE_CHUNK
 
@@ -133,7 +137,9 @@ class _Noise:
 
         if self.pos == _NOISE_CHUNK:
             draw = torch.randn if self.kind == "normal" else torch.rand
-            self.buf = torch.stack([draw((_NOISE_CHUNK, *self.shape), generator=g) for g in self.gens], 1)
+            self.buf = torch.zeros(_NOISE_CHUNK, len(self.gens), *self.shape)
+            for k, (g, r) in enumerate(zip(self.gens, self.rows, strict=True)):
+                self.buf[:, k, :r] = draw((_NOISE_CHUNK, r, *self.shape[1:]), generator=g)
             self.pos = 0
         out = self.buf[self.pos]
         self.pos += 1
@@ -327,8 +333,9 @@ def _lfd_core(
         t.grad = torch.zeros_like(t)
     opt = torch.optim.Adam(list(params.values()), lr=lr, fused=True)
     sample = config.lfd_train_latent == "sample"
-    eps_noise = _Noise(seeds, 11, (N, L), "normal")
-    drop_noise = _Noise(seeds, 12, (N, L), "uniform")
+    rows = [int(r) for r in weight.sum(-1).tolist()]  # real demonstrations come first
+    eps_noise = _Noise(seeds, 11, (N, L), "normal", rows)
+    drop_noise = _Noise(seeds, 12, (N, L), "uniform", rows)
     coef = weight / (weight.sum(-1, keepdim=True) * y.shape[-1])  # (K, N)
     if not joint:
         h = _lin(x, we, be)

@@ -1,0 +1,253 @@
+"""hapticlog.training / inference / `hapticlog train`: losses fall, frozen encoder, batched ==
+separate, hand-written gradients == autograd, checkpoints reload identically, clear errors."""
+
+from __future__ import annotations
+
+import json
+import os
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from hapticlog.errors import HapticlogError
+from hapticlog.training import (
+    LOSS_CURVE_FILE,
+    LOSS_HISTORY_FILE,
+    load_checkpoint,
+    pretrain,
+    pretrain_batched,
+    train_lfd,
+    train_lfd_batched,
+)
+
+
+def synthetic(n, seed=0):
+    """Exploration wrench (n, 400, 6) whose press force depends on stiffness k and whose lateral
+    force depends on friction mu, and a wipe (n, 2000, 3) whose depth depends on both."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(400) / 100.0
+    k = np.exp(rng.uniform(np.log(80), np.log(1000), n))
+    mu = np.exp(rng.uniform(np.log(0.2), np.log(8.0), n))
+    depth = 0.01 * np.clip(np.minimum(t, 2.0)[None] - 0.3, 0, None)
+    fz = -k[:, None] * depth
+    v = np.where(t < 2.0, 0.0, np.where(t < 3.0, 1.0, -1.0))
+    f = np.zeros((n, 400, 6))
+    f[..., 2] = fz
+    f[..., 0] = -np.minimum(mu, 1.5)[:, None] * np.abs(fz) * v[None]
+    f[..., 4] = 0.05 * f[..., 0]
+    f += rng.normal(0, 0.05, f.shape)
+    tt = np.arange(2000) / 100.0
+    press = 0.02 * np.sqrt(200.0 / k) / (1 + 0.3 * mu)
+    m = np.empty((n, 2000, 3))
+    m[..., 0] = 0.5 + 0.05 * np.cos(2 * np.pi * tt / 4)
+    m[..., 1] = 0.05 * np.sin(2 * np.pi * tt / 4)
+    m[..., 2] = 0.3 - press[:, None]
+    return f.astype(np.float32), m.astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def encoder_dir(tmp_path_factory):
+    f, _ = synthetic(96, seed=0)
+    return pretrain(f, tmp_path_factory.mktemp("enc") / "enc", epochs=15, seed=0, progress=False)
+
+
+def test_vae_loss_falls_and_history_is_saved(encoder_dir):
+    hist = json.loads((encoder_dir / LOSS_HISTORY_FILE).read_text())
+    loss = hist["loss"]["loss"]
+    assert hist["stage"] == "pretrain" and len(loss) == 15
+    assert loss[-1] < 0.85 * loss[0] and loss[-1] < min(loss[:5]), loss
+    assert (encoder_dir / LOSS_CURVE_FILE).stat().st_size > 1000
+    policy, _, _ = load_checkpoint(encoder_dir)
+    assert policy.config.stage == "pretrain"
+
+
+def test_step2_freezes_the_encoder_bit_for_bit(encoder_dir, tmp_path):
+    f, m = synthetic(8, seed=1)
+    out = train_lfd(encoder_dir, f, m, tmp_path / "lfd", epochs=300, seed=3, progress=False)
+    before, after = load_file(encoder_dir / "model.safetensors"), load_file(out / "model.safetensors")
+    for key in ("encoder.weight", "encoder.bias", "haptic_decoder.weight", "haptic_decoder.bias"):
+        assert torch.equal(before[key], after[key]), key
+    assert not torch.equal(before["motion_decoder.weight"], after["motion_decoder.weight"])
+    hist = json.loads((out / LOSS_HISTORY_FILE).read_text())["loss"]["motion_mse"]
+    assert hist[-1] < 0.5 * hist[0]
+    # the processor carries the encoder's wrench statistics, and the demos' motion statistics
+    enc_pre = load_checkpoint(encoder_dir)[1].steps[1]
+    lfd_pre = load_checkpoint(out)[1].steps[1]
+    assert torch.equal(enc_pre.force_min, lfd_pre.force_min)
+    assert torch.allclose(lfd_pre.action_min, torch.from_numpy(m.min(axis=(0, 1))))
+
+
+def test_no_pretrain_baseline_trains_the_encoder(tmp_path):
+    f, m = synthetic(6, seed=2)
+    out = train_lfd(None, f, m, tmp_path / "joint", epochs=200, seed=0, progress=False)
+    policy, _, _ = load_checkpoint(out)
+    assert policy.config.stage == "joint"
+    from lerobot_policy_haptic_lfd import HapticLfdConfig, HapticLfdPolicy
+
+    torch.manual_seed(0)
+    fresh = HapticLfdPolicy(HapticLfdConfig(device="cpu"))
+    assert not torch.equal(fresh.encoder.weight, policy.encoder.weight)
+    assert torch.equal(fresh.haptic_decoder.weight, policy.haptic_decoder.weight)  # unused, untouched
+
+
+def test_checkpoint_reloads_with_identical_outputs(encoder_dir, tmp_path):
+    import hapticlog
+    from hapticlog import inference
+
+    f, m = synthetic(8, seed=4)
+    out = train_lfd(encoder_dir, f, m, tmp_path / "lfd", epochs=2000, seed=0, progress=False)
+    ft, _ = synthetic(3, seed=5)
+    a = hapticlog.generate_motion(out, ft)
+    inference._CACHE.clear()
+    b = hapticlog.generate_motion(out, ft)
+    assert a.shape == (3, 2000, 3) and a.dtype == np.float32
+    assert np.array_equal(a, b)
+    policy, pre, post = load_checkpoint(out)
+    c = post(policy.predict_action_chunk(pre({"observation.force": torch.from_numpy(ft)}))).numpy()
+    assert np.array_equal(a, c)
+    # trained model fits its demonstrations to within a few mm
+    fit = hapticlog.generate_motion(out, f)
+    assert np.abs(fit - m).mean() < 0.01
+
+
+def test_handwritten_gradients_match_autograd():
+    from hapticlog.training import _lfd_step
+    from lerobot_policy_haptic_lfd import HapticLfdConfig
+
+    torch.manual_seed(0)
+    K, N, L, D = 2, 4, 5, 6000
+    for act in ("identity", "relu", "sigmoid"):
+        cfg = HapticLfdConfig(device="cpu", motion_output_activation=act)
+        x = torch.rand(K, N, 2400, dtype=torch.float64)
+        y = torch.rand(K, N, D, dtype=torch.float64)
+        coef = torch.ones(K, N, dtype=torch.float64) / (N * D)
+        we = (torch.randn(K, 2400, 2 * L, dtype=torch.float64) * 0.02).requires_grad_()
+        be = (torch.randn(K, 2 * L, dtype=torch.float64) * 0.1).requires_grad_()
+        wm = (torch.randn(K, L, D, dtype=torch.float64) * 0.3).requires_grad_()
+        bm = (torch.randn(K, D, dtype=torch.float64) * 0.3).requires_grad_()
+        eps = torch.randn(K, N, L, dtype=torch.float64)
+        mask = (torch.rand(K, N, L) > 0.1).double() / 0.9
+        h = torch.baddbmm(be.unsqueeze(1), x, we)
+        mu, std = h[..., :L], torch.exp(0.5 * h[..., L:])
+        pre = torch.baddbmm(bm.unsqueeze(1), (mu + std * eps) * mask, wm)
+        out = {"identity": pre, "relu": torch.relu(pre), "sigmoid": torch.sigmoid(pre)}[act]
+        ref = (((out - y) ** 2).mean(-1)).mean(-1)
+        ref.sum().backward()
+        with torch.no_grad():
+            loss, g = _lfd_step(cfg, x, y, coef, wm.detach(), bm.detach(), we, be, mu.detach(), std.detach(),
+                                eps, mask, True)
+        assert torch.allclose(loss, ref.detach(), rtol=1e-10)
+        for name, p in (("wm", wm), ("bm", bm), ("we", we), ("be", be)):
+            assert torch.allclose(g[name], p.grad, rtol=1e-8, atol=1e-12), (act, name)
+
+
+def test_batched_training_matches_separate_trainings(encoder_dir, tmp_path):
+    sets = [synthetic(n, seed=10 + i) for i, n in enumerate((6, 8, 6))]
+    seeds = [0, 1, 2]
+    batched = train_lfd_batched([encoder_dir] * 3, [s[0] for s in sets], [s[1] for s in sets], None, seeds,
+                                epochs=150, progress=False, save=False)
+    for k in range(3):
+        alone = train_lfd_batched([encoder_dir], [sets[k][0]], [sets[k][1]], None, [seeds[k]], epochs=150,
+                                  progress=False, save=False)[0]
+        for name, p in alone.state_dict().items():
+            assert torch.allclose(p, batched[k].state_dict()[name], rtol=1e-5, atol=1e-6), (k, name)
+    # different seeds -> different models
+    assert not torch.allclose(batched[0].motion_decoder.weight, batched[2].motion_decoder.weight)
+    # joint baseline batched == alone too
+    jb = train_lfd_batched([None, None], [sets[0][0], sets[1][0]], [sets[0][1], sets[1][1]], None, [4, 5],
+                           epochs=50, progress=False, save=False)
+    ja = train_lfd_batched([None], [sets[1][0]], [sets[1][1]], None, [5], epochs=50, progress=False, save=False)
+    assert torch.allclose(jb[1].encoder.weight, ja[0].encoder.weight, rtol=1e-5, atol=1e-6)
+    # VAE pre-training batched == alone
+    f1, f2 = synthetic(40, seed=20)[0], synthetic(40, seed=21)[0]
+    pb = pretrain_batched([f1, f2], [tmp_path / "a", tmp_path / "b"], [7, 8], epochs=3, progress=False)
+    pa = pretrain(f2, tmp_path / "c", epochs=3, seed=8, progress=False)
+    wb, wa = load_file(pb[1] / "model.safetensors"), load_file(pa / "model.safetensors")
+    for key in wa:
+        assert torch.allclose(wa[key], wb[key], rtol=1e-5, atol=1e-6), key
+
+
+def test_bad_inputs_raise_hapticlog_errors(encoder_dir, tmp_path):
+    f, m = synthetic(4, seed=3)
+    with pytest.raises(HapticlogError, match="400"):
+        pretrain(f[:, :300], tmp_path / "x", epochs=1, progress=False)
+    bad = f.copy()
+    bad[0, 0, 0] = np.nan
+    with pytest.raises(HapticlogError, match="NaN"):
+        pretrain(bad, tmp_path / "x", epochs=1, progress=False)
+    with pytest.raises(HapticlogError, match="NaN"):
+        train_lfd(encoder_dir, bad, m, tmp_path / "x", epochs=1, progress=False)
+    with pytest.raises(HapticlogError, match="motions"):
+        train_lfd(encoder_dir, f, m[:3], tmp_path / "x", epochs=1, progress=False)
+    from lerobot.policies.act.configuration_act import ACTConfig
+
+    ACTConfig(device="cpu").save_pretrained(tmp_path / "act")
+    with pytest.raises(HapticlogError, match="'act'"):
+        train_lfd(tmp_path / "act", f, m, tmp_path / "x", epochs=1, progress=False)
+    with pytest.raises(HapticlogError, match="does not exist"):
+        train_lfd(tmp_path / "nope", f, m, tmp_path / "x", epochs=1, progress=False)
+    import hapticlog
+
+    with pytest.raises(HapticlogError, match="untrained"):
+        hapticlog.generate_motion(encoder_dir, f)
+    out = train_lfd(encoder_dir, f, m, tmp_path / "ok", epochs=2, progress=False)
+    with pytest.raises(HapticlogError, match="shape"):
+        hapticlog.generate_motion(out, f[:, :399])
+
+
+def _has_dataset_api():
+    try:
+        from hapticlog.dataset import HapticDataset, write_dataset  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.mark.skipif(not _has_dataset_api(), reason="hapticlog.dataset not available")
+def test_cli_pretrain_and_lfd(tmp_path):
+    from typer.testing import CliRunner
+
+    from hapticlog.cli import app
+    from hapticlog.dataset import write_dataset
+    from hapticlog.episode import Episode, PHASES
+    from hapticlog.sponges import GRID, random_sponge
+
+    fe, _ = synthetic(12, seed=30)
+    phase = np.repeat([0, 1], 200)
+    explore = [Episode(fe[i], np.zeros((400, 3)), np.zeros((400, 3)), phase) for i in range(12)]
+    write_dataset(tmp_path / "explore", "exploration", explore, [random_sponge(0, i) for i in range(12)])
+    fd, md = synthetic(3, seed=31)
+    names = ["k1-f1", "k2-f2", "k4-f3"]
+    demo_phase = np.concatenate([phase, np.full(2000, PHASES.index("wipe"))])
+    demos = [
+        Episode(np.concatenate([fd[i], np.zeros((2000, 6))]), np.concatenate([np.zeros((400, 3)), md[i]]), np.concatenate([np.zeros((400, 3)), md[i]]),
+                demo_phase)
+        for i in range(3)
+    ]
+    write_dataset(tmp_path / "demos", "demo", demos, [GRID[n] for n in names])
+    runner = CliRunner()
+    r = runner.invoke(app, ["train", "pretrain", "--explore", str(tmp_path / "explore"), "--out",
+                            str(tmp_path / "enc"), "--epochs", "2", "--max-episodes", "10"])
+    assert r.exit_code == 0, r.output
+    assert json.loads((tmp_path / "enc" / LOSS_HISTORY_FILE).read_text())["explorations"] == 10
+    r = runner.invoke(app, ["train", "lfd", "--encoder", str(tmp_path / "enc"), "--demos", str(tmp_path / "demos"),
+                            "--train-sponges", "k1-f1,k4-f3", "--out", str(tmp_path / "lfd"), "--epochs", "20"])
+    assert r.exit_code == 0, r.output
+    assert json.loads((tmp_path / "lfd" / LOSS_HISTORY_FILE).read_text())["demonstrations"] == 2
+    r = runner.invoke(app, ["train", "lfd", "--no-pretrain", "--demos", str(tmp_path / "demos"),
+                            "--train-sponges", "k1-f1,k2-f2", "--out", str(tmp_path / "base"), "--epochs", "20"])
+    assert r.exit_code == 0, r.output
+    with pytest.raises(HapticlogError, match="k3-f1"):
+        runner.invoke(app, ["train", "lfd", "--no-pretrain", "--demos", str(tmp_path / "demos"), "--train-sponges",
+                            "k1-f1,k3-f1", "--out", str(tmp_path / "x")], catch_exceptions=False)
+    with pytest.raises(HapticlogError, match="exploration dataset"):
+        runner.invoke(app, ["train", "lfd", "--no-pretrain", "--demos", str(tmp_path / "explore"),
+                            "--train-sponges", "k1-f1", "--out", str(tmp_path / "x")], catch_exceptions=False)
+    with pytest.raises(HapticlogError, match="not a policy checkpoint"):
+        runner.invoke(app, ["train", "lfd", "--encoder", str(tmp_path / "explore"), "--demos",
+                            str(tmp_path / "demos"), "--train-sponges", "k1-f1", "--out", str(tmp_path / "x")],
+                      catch_exceptions=False)
