@@ -47,9 +47,13 @@ PAPER_FORCE_RMSE = {
     "friction_interpolation": ((9.0, 0.6), (5.4, 0.4)),
     "friction_extrapolation": ((13.2, 5.0), (4.4, 1.7)),
 }
-# Playback in the study must run to the end to be comparable: the safety force stop of
-# `hapticlog replay` (60 N default) is raised, the box and speed checks stay.
-STUDY_MAX_FORCE_N = 400.0
+# The study plays back exactly what each model generated, as the paper does, so in simulation the
+# safety limits of `hapticlog replay` are relaxed: the force stop (60 N by default) is raised, the
+# box reaches 8 cm below the table top (4 cm by default), and the acceleration limit (6 m/s^2,
+# which a one-layer decoder's sample-to-sample ripple of ~0.1 mm already exceeds) is lifted;
+# the speed limit stays. A motion still refused is reported as such and left out of the force
+# RMSE (its motion RMSE still counts).
+STUDY_LIMITS = {"max_force": 400.0, "max_normal_force": 400.0, "below": 0.08, "max_acceleration": 1000.0}
 
 
 def split_sponges(split: str) -> tuple[list[str], list[str]]:
@@ -154,15 +158,20 @@ def _playback(task: tuple[str, dict, np.ndarray]) -> dict:
     """Explore the sponge, then play `motion` open loop; the measured wipe frames."""
     from hapticlog.exploration import explore
     from hapticlog.replay import default_limits, replay_motion
+    from hapticlog.safety import SafetyError
 
     key, sponge_json, motion = task
     sponge = Sponge.from_json(sponge_json)
     _robot.set_sponge(sponge)
     explore(_robot)
-    result = replay_motion(_robot, motion, default_limits(_robot, max_force=STUDY_MAX_FORCE_N))
+    limits = default_limits(_robot, **STUDY_LIMITS)
+    try:
+        result = replay_motion(_robot, motion, limits)
+    except SafetyError as err:
+        return {"key": key, "refused": str(err), "completed": False}
     ep = result.episode
     return {"key": key, "force": ep.force, "state": ep.state, "completed": result.completed,
-            "peak_normal_force": result.peak_normal_force}
+            "peak_normal_force": result.peak_normal_force, "refused": None}
 
 
 def play_all(tasks: list[tuple[str, dict, np.ndarray]], workers: int) -> dict[str, dict]:
@@ -211,6 +220,9 @@ def tsne_2d(z: np.ndarray, seed: int = 0) -> np.ndarray:
 
 def mean_std(values) -> dict:
     v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if len(v) == 0:
+        return {"mean": float("nan"), "std": float("nan"), "n": 0}
     return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0, "n": int(len(v))}
 
 
@@ -219,8 +231,10 @@ def compare(pre: list[float], base: list[float]) -> dict:
     (two-sided) and the fraction of pairs where pre-training is better."""
     from scipy.stats import wilcoxon
 
-    a, b = np.asarray(pre), np.asarray(base)
-    out = {"pairs": int(len(a)), "pretrained_better_fraction": float(np.mean(a < b))}
+    a, b = np.asarray(pre, dtype=float), np.asarray(base, dtype=float)
+    keep = np.isfinite(a) & np.isfinite(b)  # a refused playback has no force profile
+    a, b = a[keep], b[keep]
+    out = {"pairs": int(len(a)), "pretrained_better_fraction": float(np.mean(a < b)) if len(a) else float("nan")}
     if len(a) >= 2 and np.any(a != b):
         out["wilcoxon_p"] = float(wilcoxon(a, b).pvalue)
     return out
@@ -309,7 +323,7 @@ def run_experiment(cfg: ExperimentConfig) -> dict:
     results["config"] = {
         "explore_episodes": cfg.explore_episodes, "m_values": list(cfg.m_values), "seeds": list(cfg.seeds),
         "splits": list(cfg.splits), "pretrain_epochs": cfg.pretrain_epochs or 200, "lfd_epochs": cfg.lfd_epochs or 10000,
-        "explore_root": str(explore_root), "demo_root": str(demo_root), "study_max_force_n": STUDY_MAX_FORCE_N,
+        "explore_root": str(explore_root), "demo_root": str(demo_root), "study_limits": STUDY_LIMITS,
     }
     results_dir = out / "results"
     results_dir.mkdir(parents=True, exist_ok=True)
@@ -322,27 +336,42 @@ def run_experiment(cfg: ExperimentConfig) -> dict:
     return results
 
 
+def _nanmean(values) -> float:
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if len(v) else float("nan")
+
+
 def _rmse(a: np.ndarray, b: np.ndarray) -> float:
     n = min(len(a), len(b))
     d = np.asarray(a[:n], dtype=np.float64) - b[:n]
     return float(np.sqrt(np.mean(np.sum(d.reshape(n, -1) ** 2, axis=1))))
 
 
-def analyse(cfg, runs, generated, played, grid_names, grid_motion, by_name) -> dict:
+def analyse(cfg, runs, generated, played, grid_names, grid_motion, by_name) -> dict:  # noqa: C901
     """Per (split, method, M): motion RMSE (generated vs demonstrated, mm), force-profile RMSE on
     playback (normal force and 3-D force, N, vs the demonstration's own playback)."""
     per_case = []
     for (split, method, m, s, n), motion in generated.items():
         ref, gen = played[f"demo|{n}"], played["|".join(map(str, (split, method, m, s, n)))]
-        per_case.append({
+        if ref.get("refused"):
+            raise HapticlogError(f"the demonstration of {n} could not be played back: {ref['refused']}")
+        case = {
             "split": split, "method": method, "M": m, "seed": s, "sponge": n,
             "motion_rmse_mm": 1000 * _rmse(motion, grid_motion[by_name[n]]),
-            "played_motion_rmse_mm": 1000 * _rmse(gen["state"], ref["state"]),
-            "normal_force_rmse_n": float(np.sqrt(np.mean((gen["force"][:, 2] - ref["force"][: len(gen["force"]), 2]) ** 2))),
-            "force_rmse_n": _rmse(gen["force"][:, :3], ref["force"][:, :3]),
-            "completed": bool(gen["completed"]),
-            "peak_normal_force_n": float(gen["peak_normal_force"]),
-        })
+            "completed": bool(gen["completed"]), "refused": gen.get("refused"),
+            "played_motion_rmse_mm": float("nan"), "normal_force_rmse_n": float("nan"), "force_rmse_n": float("nan"),
+            "peak_normal_force_n": float("nan"),
+        }
+        if not gen.get("refused"):
+            n_played = len(gen["force"])
+            case.update({
+                "played_motion_rmse_mm": 1000 * _rmse(gen["state"], ref["state"]),
+                "normal_force_rmse_n": float(np.sqrt(np.mean((gen["force"][:, 2] - ref["force"][:n_played, 2]) ** 2))),
+                "force_rmse_n": _rmse(gen["force"][:, :3], ref["force"][:, :3]),
+                "peak_normal_force_n": float(gen["peak_normal_force"]),
+            })
+        per_case.append(case)
     table = {}
     for split in cfg.splits:
         table[split] = {}
@@ -352,9 +381,10 @@ def analyse(cfg, runs, generated, played, grid_names, grid_motion, by_name) -> d
             label = "baseline" if method == "baseline" else f"pretrained_M{m}"
             entry = {}
             for metric in ("motion_rmse_mm", "normal_force_rmse_n", "force_rmse_n", "played_motion_rmse_mm"):
-                per_seed = [np.mean([r[metric] for r in rows if r["seed"] == s]) for s in cfg.seeds]
+                per_seed = [_nanmean([r[metric] for r in rows if r["seed"] == s]) for s in cfg.seeds]
                 entry[metric] = mean_std(per_seed)
-            entry["incomplete_playbacks"] = int(sum(not r["completed"] for r in rows))
+            entry["refused_playbacks"] = int(sum(bool(r["refused"]) for r in rows))
+            entry["force_stopped_playbacks"] = int(sum(not r["completed"] and not r["refused"] for r in rows))
             table[split][label] = entry
         best = f"pretrained_M{max(cfg.m_values)}"
         key = lambda r: (r["seed"], r["sponge"])  # noqa: E731
@@ -414,6 +444,8 @@ def _write_comparison_rrd(cfg, played, generated, grid_forces, by_name) -> None:
 
     rec = viz.make_recording("hapticlog_experiment", rrd_path=cfg.rrd, blueprint=viz.comparison_blueprint("pretrained"))
     ref = ep(played[f"demo|{n}"])
-    viz.log_comparison(rec, ep(played["|".join(map(str, (split, "pretrained", m, s, n)))]), ref, prefix="pretrained", sponge=GRID[n])
-    viz.log_comparison(rec, ep(played["|".join(map(str, (split, "baseline", None, s, n)))]), ref, prefix="baseline", sponge=GRID[n])
+    for method, mm in (("pretrained", m), ("baseline", None)):
+        r = played["|".join(map(str, (split, method, mm, s, n)))]
+        if not r.get("refused"):
+            viz.log_comparison(rec, ep(r), ref, prefix=method, sponge=GRID[n])
     viz.finish(rec)

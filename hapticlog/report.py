@@ -138,7 +138,7 @@ def plot_force_profile(played: dict, generated: dict, results: dict, path: Path)
     a2.plot(t, 1000 * ref["state"][:, 2], "k", lw=1.2)
     for method, mm, colour in (("pretrained", m, "tab:orange"), ("baseline", None, "tab:blue")):
         key = "|".join(map(str, (split, method, mm, cfg["seeds"][0], sponge)))
-        if key in played:
+        if key in played and not played[key].get("refused"):
             r = played[key]
             tt = np.arange(len(r["force"])) / 100.0
             label = f"pre-trained M={m}" if method == "pretrained" else "baseline (no pre-training)"
