@@ -19,6 +19,8 @@ Public API:
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import math
 import time
@@ -89,7 +91,9 @@ def load_checkpoint(path: str | Path):
         raise HapticlogError(f"policy checkpoint {path} does not exist")
     try:
         plugin.check_checkpoint_type(path)
-        policy = plugin.HapticLfdPolicy.from_pretrained(path)
+        # LeRobot's from_pretrained print()s "Loading weights from local directory" every time.
+        with contextlib.redirect_stdout(io.StringIO()):
+            policy = plugin.HapticLfdPolicy.from_pretrained(path)
         pre, post = make_pre_post_processors(policy.config, pretrained_path=str(path))
     except plugin.HapticLfdError as err:
         raise HapticlogError(str(err)) from None

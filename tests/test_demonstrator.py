@@ -10,18 +10,9 @@ import pytest
 from hapticlog.demonstrator import DemonstratorConfig, demonstrate
 from hapticlog.episode import PHASES, WIPE_FRAMES
 from hapticlog.exploration import explore
-from hapticlog.robots import PyBulletIiwa, PyBulletIiwaConfig
 from hapticlog.sponges import GRID, LATERAL_FRICTION_LEVELS, STIFFNESS_LEVELS
 
 STEADY = slice(500, None)  # after approach (~0.8 s) and the 2 s ramp-in
-
-
-@pytest.fixture(scope="module")
-def robot():
-    r = PyBulletIiwa(PyBulletIiwaConfig())
-    r.connect()
-    yield r
-    r.disconnect()
 
 
 def _demo(robot, sponge, **cfg):

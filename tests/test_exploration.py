@@ -9,16 +9,7 @@ from scipy.stats import spearmanr
 from hapticlog.episode import EXPLORATION_FRAMES, PHASES, PRESS_FRAMES
 from hapticlog.errors import HapticlogError
 from hapticlog.exploration import LIFT_CLEARANCE_M, explore
-from hapticlog.robots import PyBulletIiwa, PyBulletIiwaConfig
 from hapticlog.sponges import GRID, Sponge, random_sponge
-
-
-@pytest.fixture(scope="module")
-def robot():
-    r = PyBulletIiwa(PyBulletIiwaConfig())
-    r.connect()
-    yield r
-    r.disconnect()
 
 
 def test_shape_phases_and_commanded_profile(robot):

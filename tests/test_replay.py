@@ -11,20 +11,12 @@ from typer.testing import CliRunner
 from hapticlog.cli import app
 from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, WIPE_FRAMES
 from hapticlog.errors import HapticlogError
-from hapticlog.recording import make_robot_from_spec, record_demos
+from hapticlog.recording import record_demos
 from hapticlog.replay import find_reference, replay_dataset, replay_metrics, replay_motion
 from hapticlog.safety import SafetyError, SafetyLimits, check_trajectory
 from hapticlog.sponges import GRID
 
 runner = CliRunner()
-
-
-@pytest.fixture(scope="module")
-def robot():
-    r = make_robot_from_spec("sim")
-    r.connect()
-    yield r
-    r.disconnect()
 
 
 @pytest.fixture(scope="module")
@@ -161,15 +153,16 @@ def test_cli_needs_exactly_one_source(demos):
 
 
 def test_cli_replay_policy(demos, tmp_path):
-    pytest.importorskip("hapticlog.inference", reason="hapticlog.inference (generate_motion) not built yet")
     from hapticlog.dataset import HapticDataset
     from hapticlog.training import train_lfd
 
     ds = HapticDataset.open(demos)
-    ckpt = train_lfd(None, ds.exploration_forces(), ds.wipe_motion(), tmp_path / "p", epochs=3, progress=False)
+    # Fitted to this one demonstration (the paper's 10000 epochs), so the generated motion is a
+    # close, safe copy of it; with 2000 epochs it still carries 15 mm spikes the speed check refuses.
+    ckpt = train_lfd(None, ds.exploration_forces(), ds.wipe_motion(), tmp_path / "p", progress=False)
     out = tmp_path / "r"
     args = ["replay", "--policy", str(ckpt), "--sponge", "k2-f2", "--reference", str(demos), "--record-root", str(out)]
     result = runner.invoke(app, args)
-    assert result.exit_code in (0, 3), result.output + repr(result.exception)
+    assert result.exit_code == 0, result.output + repr(result.exception)
     assert "normal-force RMSE" in result.output
     assert HapticDataset.open(out, "replay").num_episodes == 1

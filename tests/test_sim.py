@@ -24,14 +24,6 @@ def scene():
     s.close()
 
 
-@pytest.fixture(scope="module")
-def robot():
-    r = PyBulletIiwa(PyBulletIiwaConfig())
-    r.connect()
-    yield r
-    r.disconnect()
-
-
 def _press(scene: WipingScene, frames: int, dz: float = 1e-4) -> np.ndarray:
     target = scene.home_position.copy()
     for _ in range(frames):
