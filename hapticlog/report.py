@@ -101,7 +101,7 @@ def plot_tsne(results: dict, names: list[str], path: Path, title: str) -> None:
     names = [n for n in names if n in latent["tsne"]]
     if not names:
         return
-    fig, axes = plt.subplots(1, len(names), figsize=(3.2 * len(names), 3.2), squeeze=False)
+    fig, axes = plt.subplots(1, len(names), figsize=(max(3.2 * len(names), 7.0), 3.6), squeeze=False)
     cmap = {1: "tab:green", 2: "tab:orange", 3: "tab:red"}
     for ax, name in zip(axes[0], names, strict=True):
         xy = np.asarray(latent["tsne"][name])
@@ -113,7 +113,7 @@ def plot_tsne(results: dict, names: list[str], path: Path, title: str) -> None:
         ax.set_title(name + sub, fontsize=9)
         ax.set_xticks([])
         ax.set_yticks([])
-    fig.suptitle(title + "  (size: stiffness level; colour: friction level green<orange<red)", fontsize=9)
+    fig.suptitle(title + "\nmarker size: stiffness level 1-4; colour: friction level 1 green, 2 orange, 3 red", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
