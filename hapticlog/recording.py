@@ -33,15 +33,16 @@ class RecordSummary:
     total: int
     seconds: float
     interrupted: bool = False
+    jitter: list = dataclasses.field(default_factory=list)  # JitterReport per paced episode
 
     def line(self) -> str:
         rate = self.recorded / self.seconds if self.seconds > 0 else float("nan")
+        speed = f"{rate:.1f} episodes/s" if rate >= 1 else f"{self.seconds / max(self.recorded, 1):.1f} s per episode"
         head = "interrupted" if self.interrupted else "recorded"
         tail = "; continue with --resume" if self.interrupted else ""
-        return (
-            f"{head}: {self.recorded} episodes in {self.seconds:.1f} s ({rate:.1f} episodes/s); "
-            f"{self.root} holds {self.total} episodes{tail}"
-        )
+        lines = [f"{head}: {self.recorded} episodes in {self.seconds:.1f} s ({speed}); {self.root} holds {self.total} episodes{tail}"]
+        lines += [f"  pacing, episode {i}: {report}" for i, report in self.jitter]
+        return "\n".join(lines)
 
 
 # -- worker side -------------------------------------------------------------------------------
@@ -250,6 +251,7 @@ def record_demos(
     recorded = 0
     interrupted = False
     self_paced = realtime or not simulated
+    jitter: list = []
     try:
         with writer, sigterm_as_interrupt():
             try:
@@ -268,6 +270,8 @@ def record_demos(
                     if self_paced:
                         report = paced.pacer.report()
                         extra["pacing"] = report.to_json() if report else None
+                        if report:
+                            jitter.append((index, report))
                     writer.add_episode(episode, sponge, extra)
                     recorded += 1
                     if on_episode is not None:
@@ -277,4 +281,4 @@ def record_demos(
     finally:
         if own_robot:
             robot.disconnect()
-    return RecordSummary(root, recorded, writer.num_episodes, time.perf_counter() - t0, interrupted)
+    return RecordSummary(root, recorded, writer.num_episodes, time.perf_counter() - t0, interrupted, jitter)

@@ -20,7 +20,7 @@ def markdown_table(results: dict) -> str:
     lines = ["# Results", ""]
     cfg = results.get("config", {})
     lines.append(
-        f"{len(cfg.get('seeds', []))} seeds; M in {cfg.get('m_values')}; mean ± std over seeds of the mean over "
+        f"{len(cfg.get('seeds', []))} seed(s); M in {cfg.get('m_values')}; mean ± std over seeds of the mean over "
         "each split's test sponges. Force RMSE: playback of the generated motion vs playback of the "
         "demonstrated motion on the same sponge (simulation). p: two-sided Wilcoxon signed-rank, "
         "pre-trained (largest M) vs baseline, paired over (seed, test sponge)."
