@@ -34,12 +34,7 @@ _COMMANDS = [
 
 def _mount() -> None:
     for module_name, attr, how in _COMMANDS:
-        try:
-            module = importlib.import_module(f"hapticlog.commands.{module_name}")
-        except ModuleNotFoundError as err:
-            if err.name == f"hapticlog.commands.{module_name}":
-                continue  # that concern is not built yet
-            raise
+        module = importlib.import_module(f"hapticlog.commands.{module_name}")
         target = getattr(module, attr)
         kind, name = how.split(":")
         if kind == "group":

@@ -197,18 +197,18 @@ class SimulatedDemonstrator:
         return float(hand[0] + trem[0]), float(hand[1] + trem[1]), float(hand[2] + trem[2])
 
 
-def demonstrate(robot, config: DemonstratorConfig | None = None) -> Episode:
-    """Record one 2000-frame `wipe` demonstration through the robot's kinaesthetic mode.
+def record_kinaesthetic(robot, follower=None) -> Episode:
+    """Read 2000 frames (20 s at 100 Hz, phase `wipe`) from a robot in kinaesthetic mode.
 
-    Starts from wherever the arm is (after `explore`, lifted clear above the explored spot)."""
-    config = config or DemonstratorConfig()
-    if not hasattr(robot, "start_kinaesthetic"):
-        raise HapticlogError(f"{robot} has no kinaesthetic mode to record a demonstration with")
-    obs = robot.get_observation()
-    hand = SimulatedDemonstrator(config, (obs["x"], obs["y"], obs["z"]))
+    On a real arm `follower` is None: the driver's gravity-compensation mode is switched on and a
+    person moves the arm. On the simulated arm the follower is the demonstrator model. The
+    measured position is recorded as both state and action (what the hand moved)."""
     force = np.empty((WIPE_FRAMES, 6))
     state = np.empty((WIPE_FRAMES, 3))
-    robot.start_kinaesthetic(hand)
+    if follower is None:
+        robot.start_kinaesthetic()
+    else:
+        robot.start_kinaesthetic(follower)
     try:
         for i in range(WIPE_FRAMES):
             obs = robot.get_observation()
@@ -216,5 +216,18 @@ def demonstrate(robot, config: DemonstratorConfig | None = None) -> Episode:
             force[i] = [obs[k] for k in WRENCH_NAMES]
     finally:
         robot.stop_kinaesthetic()
-    robot.demonstrator = hand  # for inspection (estimates felt); harmless on any robot object
     return Episode(force, state, state.copy(), np.full(WIPE_FRAMES, PHASES.index("wipe")))
+
+
+def demonstrate(robot, config: DemonstratorConfig | None = None) -> Episode:
+    """Record one 2000-frame `wipe` demonstration by the simulated demonstrator through the
+    robot's kinaesthetic mode. Starts from wherever the arm is (after `explore`, lifted clear
+    above the explored spot)."""
+    config = config or DemonstratorConfig()
+    if not hasattr(robot, "start_kinaesthetic"):
+        raise HapticlogError(f"{robot} has no kinaesthetic mode to record a demonstration with")
+    obs = robot.get_observation()
+    hand = SimulatedDemonstrator(config, (obs["x"], obs["y"], obs["z"]))
+    episode = record_kinaesthetic(robot, hand)
+    robot.demonstrator = hand  # for inspection (estimates felt); harmless on any robot object
+    return episode

@@ -234,7 +234,7 @@ def record_demos(
     real arm a person does, `prompt(message)` is called before each sponge (mount it, then go),
     and the loop is always paced to 100 Hz.
     """
-    from hapticlog.demonstrator import DemonstratorConfig, demonstrate
+    from hapticlog.demonstrator import DemonstratorConfig, demonstrate, record_kinaesthetic
     from hapticlog.exploration import explore
     from hapticlog.pacing import PacedRobot
     from hapticlog.sim.scene import DEFAULT_TABLE_HEIGHT
@@ -263,10 +263,16 @@ def record_demos(
                     elif prompt is not None:
                         prompt(f"mount sponge {sponge.name or sponge}, then press Enter")
                     exploration = explore(paced)
-                    config = DemonstratorConfig(**{**(demonstrator or {}), "seed": demo_seed(seed, index)})
-                    wipe = demonstrate(paced, config)
+                    if simulated:
+                        config = DemonstratorConfig(**{**(demonstrator or {}), "seed": demo_seed(seed, index)})
+                        wipe = demonstrate(paced, config)
+                        extra = {"demonstrator": dataclasses.asdict(config)}
+                    else:
+                        if prompt is not None:
+                            prompt("press Enter, then wipe the table in circles for 20 s (the arm goes compliant)")
+                        wipe = record_kinaesthetic(paced)
+                        extra = {}
                     episode = Episode.concat([exploration, wipe])
-                    extra = {"demonstrator": dataclasses.asdict(config)} if simulated else {}
                     if self_paced:
                         report = paced.pacer.report()
                         extra["pacing"] = report.to_json() if report else None

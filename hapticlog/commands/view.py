@@ -24,10 +24,7 @@ def view(
     from hapticlog.dataset import HapticDataset
 
     ds = HapticDataset.open(root)
-    n = ds.num_episodes
-    if not 0 <= episode < n:
-        raise HapticlogError(f"episode {episode} is out of range: {root} has {n} episodes (0..{n - 1})")
-    ep = ds.episode(episode)
+    ep = ds.episode(episode)  # refuses an out-of-range index, naming the valid range
     sponge = ds.sponges[episode]
     recording = ds.meta.get("recording") or {}
     table_height = float(recording.get("table_height", viz.DEFAULT_TABLE_HEIGHT))
