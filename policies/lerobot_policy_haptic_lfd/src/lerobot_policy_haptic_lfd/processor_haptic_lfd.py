@@ -189,13 +189,33 @@ class HapticExplorationFilterStep(ProcessorStep):
         return features
 
 
+@dataclass
 class _MinMaxState:
-    """Per-channel min/max for the wrench and the motion, kept as the step's safetensors state."""
+    """Per-channel min/max for the wrench and the motion, kept as the step's safetensors state;
+    the configuration both min-max steps (scale, unscale) share."""
 
-    force_min: torch.Tensor
-    force_max: torch.Tensor
-    action_min: torch.Tensor
-    action_max: torch.Tensor
+    force_channels: int = 6
+    motion_channels: int = 3
+    low: float = 0.0
+    high: float = 0.9
+    eps: float = 1e-8
+    stats: dict[str, dict[str, Any]] | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        self._init_stats(self.stats)
+        self.stats = None
+
+    def get_config(self) -> dict[str, Any]:
+        return {
+            "force_channels": self.force_channels,
+            "motion_channels": self.motion_channels,
+            "low": self.low,
+            "high": self.high,
+            "eps": self.eps,
+        }
+
+    def transform_features(self, features):
+        return features
 
     def _init_stats(self, stats: dict[str, dict[str, Any]] | None) -> None:
         nan6 = torch.full((self.force_channels,), float("nan"))
@@ -245,17 +265,6 @@ class _MinMaxState:
 class HapticMinMaxScaleStep(_MinMaxState, ProcessorStep):
     """Scale `observation.force` and, if present, `action` per channel to [low, high]."""
 
-    force_channels: int = 6
-    motion_channels: int = 3
-    low: float = 0.0
-    high: float = 0.9
-    eps: float = 1e-8
-    stats: dict[str, dict[str, Any]] | None = field(default=None, repr=False)
-
-    def __post_init__(self) -> None:
-        self._init_stats(self.stats)
-        self.stats = None
-
     def __call__(self, transition: EnvTransition) -> EnvTransition:
         new = transition.copy()
         obs = new.get(TransitionKey.OBSERVATION)
@@ -268,34 +277,12 @@ class HapticMinMaxScaleStep(_MinMaxState, ProcessorStep):
             new[TransitionKey.ACTION] = self._scale(action, self.action_min, self.action_max, "motion")
         return new
 
-    def get_config(self) -> dict[str, Any]:
-        return {
-            "force_channels": self.force_channels,
-            "motion_channels": self.motion_channels,
-            "low": self.low,
-            "high": self.high,
-            "eps": self.eps,
-        }
-
-    def transform_features(self, features):
-        return features
 
 
 @ProcessorStepRegistry.register(name="haptic_lfd_motion_unscale")
 @dataclass
 class HapticMotionUnscaleStep(_MinMaxState, ProcessorStep):
     """Map a generated motion (..., 3) from [low, high] back to metres."""
-
-    force_channels: int = 6
-    motion_channels: int = 3
-    low: float = 0.0
-    high: float = 0.9
-    eps: float = 1e-8
-    stats: dict[str, dict[str, Any]] | None = field(default=None, repr=False)
-
-    def __post_init__(self) -> None:
-        self._init_stats(self.stats)
-        self.stats = None
 
     def __call__(self, transition: EnvTransition) -> EnvTransition:
         new = transition.copy()
@@ -305,17 +292,6 @@ class HapticMotionUnscaleStep(_MinMaxState, ProcessorStep):
         new[TransitionKey.ACTION] = self._unscale(action, self.action_min, self.action_max, "motion")
         return new
 
-    def get_config(self) -> dict[str, Any]:
-        return {
-            "force_channels": self.force_channels,
-            "motion_channels": self.motion_channels,
-            "low": self.low,
-            "high": self.high,
-            "eps": self.eps,
-        }
-
-    def transform_features(self, features):
-        return features
 
 
 # ------------------------------------------------------------------------------------------------
