@@ -185,6 +185,23 @@ def record_exploration(
 # -- demonstrations ----------------------------------------------------------------------------
 
 
+def _register_robot_types() -> None:
+    """Robot config types register when their module is imported: import LeRobot's own robot
+    packages (skipping those whose hardware SDKs are not installed) and third-party
+    `lerobot_robot_*` plugins, as LeRobot's own scripts do."""
+    import importlib
+    import pkgutil
+
+    import lerobot.robots
+    from lerobot.utils.import_utils import register_third_party_plugins
+
+    for module in pkgutil.iter_modules(lerobot.robots.__path__):
+        if module.ispkg:
+            with contextlib.suppress(Exception):
+                importlib.import_module(f"lerobot.robots.{module.name}")
+    register_third_party_plugins()
+
+
 def make_robot_from_spec(robot: str = "sim", options: dict | None = None):
     """`sim` (the PyBullet iiwa) or any registered LeRobot robot config type, with its fields."""
     from lerobot.robots.config import RobotConfig
@@ -193,6 +210,8 @@ def make_robot_from_spec(robot: str = "sim", options: dict | None = None):
 
     options = dict(options or {})
     kind = "pybullet_iiwa" if robot == "sim" else robot
+    if kind not in RobotConfig.get_known_choices():
+        _register_robot_types()
     try:
         config_class = RobotConfig.get_choice_class(kind)
     except KeyError:
@@ -202,7 +221,10 @@ def make_robot_from_spec(robot: str = "sim", options: dict | None = None):
         config = config_class(**options)
     except TypeError as err:
         raise HapticlogError(f"robot {robot!r}: {err}") from None
-    return make_robot(config)
+    try:
+        return make_robot(config)
+    except ImportError as err:
+        raise HapticlogError(f"robot {robot!r} needs a driver package that is not installed: {err}") from None
 
 
 def is_simulated(robot) -> bool:

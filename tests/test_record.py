@@ -146,3 +146,17 @@ def test_lerobot_dataset_viz_saves_an_rrd(explore20, tmp_path):
     assert result.returncode == 0, result.stderr[-2000:]
     rrds = list(tmp_path.glob("*.rrd"))
     assert len(rrds) == 1 and rrds[0].stat().st_size > 10_000
+
+
+def test_robot_types_resolve_through_lerobot_registry():
+    from hapticlog.errors import HapticlogError
+    from hapticlog.recording import make_robot_from_spec
+
+    with pytest.raises(HapticlogError, match="unknown robot type 'nope'.*so101_follower"):
+        make_robot_from_spec("nope")
+    # LeRobot's own robot types are found (this one then lacks its servo SDK here, said plainly)
+    with pytest.raises(HapticlogError, match="robot 'so101_follower' needs a driver package"):
+        make_robot_from_spec("so101_follower", {"port": "/dev/null"})
+    with pytest.raises(HapticlogError, match="robot 'sim'.*unexpected keyword"):
+        make_robot_from_spec("sim", {"wheels": 4})
+    assert type(make_robot_from_spec("sim")).__name__ == "PyBulletIiwa"
