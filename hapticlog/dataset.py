@@ -10,7 +10,7 @@ metadata helpers, so `LeRobotDataset(repo_id, root=DIR)` reads it as its own):
     DIR/meta/sponges.jsonl                   hapticlog: one sponge per episode (labels, never inputs)
     DIR/meta/hapticlog.json                  hapticlog: dataset kind and how it was recorded
 
-Why not LeRobot's `add_frame`/`save_episode`: that path costs ~230 ms per 400-frame episode here,
+Why not LeRobot's `add_frame`/`save_episode`: that path costs ~230-330 ms per 400-frame episode here (docs/bench/record.json),
 90% of it an image-embedding pass that does nothing without images, and it keeps a parquet file
 open across episodes, so a crash leaves a data file without a footer and an info.json that
 counts episodes whose metadata is still in a buffer. Here each commit writes one new data file
@@ -23,9 +23,7 @@ from __future__ import annotations
 
 import copy
 import json
-import logging
 import os
-import shutil
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -52,20 +50,40 @@ FORMAT_VERSION = 1
 ROBOT_TYPE = "pybullet_iiwa"
 
 
-def quiet_lerobot_import_warnings() -> None:
-    """torchcodec cannot load without FFmpeg; LeRobot then logs a long traceback at import and
-    falls back to PyAV. Nothing here decodes video, so keep that traceback out of users' faces."""
-    logging.getLogger("lerobot.utils.import_utils").setLevel(logging.ERROR)
-    logging.getLogger("lerobot.datasets.video_utils").setLevel(logging.ERROR)
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
+    """Write to a temporary file, fsync it, rename it over `path`, fsync the directory: a reader
+    (or a crash) sees the old file or the new one, never a truncated one."""
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
+    with open(tmp, "w", encoding="utf-8") as f:
         f.write(text)
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+    _fsync_dir(path.parent)
+
+
+def _write_json_atomically(data, path: Path) -> None:
+    # LeRobot's write_info/write_stats truncate the file and write it in place; same JSON here
+    # (indent=4, ensure_ascii=False, as LeRobot's write_json), but atomically.
+    _atomic_write_text(path, json.dumps(data, indent=4, ensure_ascii=False))
+
+
+def _write_info(info, root: Path) -> None:
+    _write_json_atomically(info.to_dict(), root / "meta/info.json")
+
+
+def _write_stats(stats: dict, root: Path) -> None:
+    from lerobot.datasets.utils import serialize_dict
+
+    _write_json_atomically(serialize_dict(stats), root / "meta/stats.json")
 
 
 def _chunk_file(file_number: int, chunks_size: int) -> tuple[int, int]:
@@ -80,7 +98,6 @@ class HapticDatasetWriter:
     """
 
     def __init__(self, root: Path, hl_meta: dict, commit_every: int) -> None:
-        quiet_lerobot_import_warnings()
         from lerobot.datasets.feature_utils import get_hf_features_from_features
         from lerobot.datasets.io_utils import load_info, load_stats, load_tasks
 
@@ -117,7 +134,6 @@ class HapticDatasetWriter:
             raise HapticlogError(
                 f"{root} already exists and is not empty; choose a new --root (nothing in it was touched)"
             )
-        quiet_lerobot_import_warnings()
         from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
 
         if root.exists():
@@ -163,15 +179,11 @@ class HapticDatasetWriter:
         if len(self._pending) >= self.commit_every:
             self.commit()
 
-    def discard_pending(self) -> None:
-        self._pending.clear()
-
     def commit(self) -> None:
         """Write pending episodes: data file, episodes metadata, stats, sponges, then info.json."""
         if not self._pending:
             return
         from lerobot.datasets.compute_stats import aggregate_stats
-        from lerobot.datasets.io_utils import write_info, write_stats
         from lerobot.datasets.utils import DEFAULT_DATA_PATH, DEFAULT_EPISODES_PATH
         from lerobot.utils.utils import flatten_dict
 
@@ -225,7 +237,7 @@ class HapticDatasetWriter:
         # Everything below is idempotent, so a commit interrupted part-way (Ctrl-C, SIGTERM) can
         # simply run again: files are replaced, not appended to, and in-memory state changes last.
         new_stats = aggregate_stats(([self.stats] if self.stats else []) + episode_stats)
-        write_stats(new_stats, self.root)
+        _write_stats(new_stats, self.root)
         committed = (self.root / SPONGES_META).read_text().splitlines()[:first_episode]
         committed += [
             json.dumps({"episode_index": first_episode + offset, **sponge.to_json(), **(extra or {})})
@@ -237,7 +249,7 @@ class HapticDatasetWriter:
         info.total_frames = frame
         info.total_tasks = len(self.tasks)
         info.splits = {"train": f"0:{info.total_episodes}"}
-        write_info(info, self.root)  # the commit point
+        _write_info(info, self.root)  # the commit point
         self.info, self.stats = info, new_stats
         self._file_number += 1
         self._pending = []
@@ -330,7 +342,10 @@ def _write_parquet_atomically(pq, table, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name("." + path.name + ".tmp")
     pq.write_table(table, tmp, compression="snappy", use_dictionary=True)
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
     os.replace(tmp, path)
+    _fsync_dir(path.parent)
 
 
 def repair(root: str | Path) -> list[Path]:
@@ -342,12 +357,12 @@ def repair(root: str | Path) -> list[Path]:
     """
     import pyarrow.parquet as pq
 
-    quiet_lerobot_import_warnings()
     from lerobot.datasets.compute_stats import aggregate_stats
-    from lerobot.datasets.io_utils import load_info, write_stats
+    from lerobot.datasets.io_utils import load_info
     from lerobot.utils.utils import unflatten_dict
 
     root = Path(root)
+    _read_json(root / "meta/info.json")  # one clear error for a damaged commit point
     info = load_info(root)
     total = info.total_episodes
     removed: list[Path] = []
@@ -379,8 +394,18 @@ def repair(root: str | Path) -> list[Path]:
             _atomic_write_text(sponges_path, "".join(line + "\n" for line in lines[:total]))
             removed.append(sponges_path)
     if removed and episode_stats:
-        write_stats(aggregate_stats(episode_stats), root)
+        _write_stats(aggregate_stats(episode_stats), root)
     return removed
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise HapticlogError(f"{path} is missing or damaged ({err.__class__.__name__}: {err})") from None
+    if not isinstance(data, dict):
+        raise HapticlogError(f"{path} is damaged: expected a JSON object")
+    return data
 
 
 def read_hapticlog_meta(root: str | Path) -> dict:
@@ -394,7 +419,7 @@ def read_hapticlog_meta(root: str | Path) -> dict:
         raise HapticlogError(
             f"{root} is a LeRobot dataset but was not recorded by hapticlog (no {HAPTICLOG_META})"
         )
-    meta = json.loads(path.read_text())
+    meta = _read_json(path)
     if meta.get("kind") not in KINDS:
         raise HapticlogError(f"{path} names an unknown dataset kind {meta.get('kind')!r}")
     return meta
@@ -424,7 +449,7 @@ class HapticDataset:
         hl_meta = read_hapticlog_meta(root)
         if kind is not None and hl_meta["kind"] != kind:
             raise HapticlogError(f"{root} is a {hl_meta['kind']} dataset, but a {kind} dataset is needed")
-        info = json.loads((root / "meta/info.json").read_text())
+        info = _read_json(root / "meta/info.json")
         features = info.get("features", {})
         for key, spec in FEATURES.items():
             got = features.get(key)
@@ -432,6 +457,9 @@ class HapticDataset:
                 raise HapticlogError(f"{root} has no {key!r} feature (wrench and positions are required)")
             if list(got["shape"]) != list(spec["shape"]):
                 raise HapticlogError(f"{root}: feature {key!r} has shape {got['shape']}, expected {list(spec['shape'])}")
+        missing = [k for k in ("total_episodes", "total_frames") if not isinstance(info.get(k), int)]
+        if missing:
+            raise HapticlogError(f"{root}/meta/info.json is damaged: no {missing[0]!r}")
         total = int(info["total_episodes"])
         if total == 0:
             raise HapticlogError(f"{root} holds no episodes")
@@ -449,7 +477,8 @@ class HapticDataset:
         if table is None or table.num_rows != int(info["total_frames"]):
             raise HapticlogError(
                 f"{root}: info.json counts {info['total_frames']} frames but the data files hold "
-                f"{0 if table is None else table.num_rows}; run the recorder with --resume to repair"
+                f"{0 if table is None else table.num_rows}; opening it for appending (`record explore --resume`, "
+                "`record demo`, `import mcap`) repairs what an interrupted commit left"
             )
         cols = {}
         for key in (FORCE_KEY, STATE_KEY, ACTION_KEY):
@@ -465,7 +494,10 @@ class HapticDataset:
         cols["phase"] = np.array([PHASES.index(task_names[i]) for i in range(len(task_names))], dtype=np.int64)[
             cols["task_index"]
         ]
-        records = [json.loads(line) for line in (root / SPONGES_META).read_text().splitlines() if line.strip()]
+        try:
+            records = [json.loads(line) for line in (root / SPONGES_META).read_text().splitlines() if line.strip()]
+        except (OSError, json.JSONDecodeError) as err:
+            raise HapticlogError(f"{root / SPONGES_META} is missing or damaged ({err})") from None
         if len(records) < total:
             raise HapticlogError(f"{root}: {SPONGES_META} lists {len(records)} sponges for {total} episodes")
         records = records[:total]
@@ -540,9 +572,3 @@ def write_dataset(
         for ep, sp in zip(episodes, sponges, strict=True):
             w.add_episode(ep, sp)
     return Path(root)
-
-
-def remove_dataset(root: str | Path) -> None:
-    """Delete a hapticlog dataset directory (refuses anything that is not one)."""
-    read_hapticlog_meta(root)
-    shutil.rmtree(root)

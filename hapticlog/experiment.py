@@ -112,14 +112,19 @@ class Timer:
 # -- stage 1: data ---------------------------------------------------------------------------
 
 
-def _ensure_exploration(root: Path, episodes: int, seed: int, workers: int):
-    from hapticlog.dataset import HapticDataset
+def _ensure_exploration(root: Path, episodes: int, seed: int, workers: int, *, may_extend: bool = True):
+    from hapticlog.dataset import HAPTICLOG_META, HapticDataset
     from hapticlog.recording import record_exploration
 
-    if (root / "meta/hapticlog.json").exists():
+    if (root / HAPTICLOG_META).exists():
         ds = HapticDataset.open(root, "exploration")
         if ds.num_episodes >= episodes:
             return ds
+        if not may_extend:
+            raise HapticlogError(
+                f"--explore {root} holds {ds.num_episodes} episodes, fewer than the {episodes} needed; "
+                "record more with `hapticlog record explore --resume` or lower --episodes"
+            )
         record_exploration(root, episodes, ds.meta["recording"].get("seed", seed), workers=workers, resume=True)
     else:
         record_exploration(root, episodes, seed, workers=workers)
@@ -130,7 +135,9 @@ def _ensure_demos(root: Path, seed: int):
     from hapticlog.dataset import HapticDataset
     from hapticlog.recording import record_demos
 
-    if not (root / "meta/hapticlog.json").exists():
+    from hapticlog.dataset import HAPTICLOG_META
+
+    if not (root / HAPTICLOG_META).exists():
         record_demos(root, list(GRID.values()), seed)
     ds = HapticDataset.open(root, "demo")
     missing = [n for n in GRID if not ds.episodes_of_sponge(n)]
@@ -244,6 +251,8 @@ def compare(pre: list[float], base: list[float]) -> dict:
 
 
 def run_experiment(cfg: ExperimentConfig) -> dict:
+    from lerobot_policy_haptic_lfd import HapticLfdConfig
+
     from hapticlog.training import pretrain_batched, train_lfd_batched
 
     out = cfg.out
@@ -254,7 +263,9 @@ def run_experiment(cfg: ExperimentConfig) -> dict:
     with timer.stage("data"):
         explore_root = cfg.explore_root or out / "data/explore"
         demo_root = cfg.demo_root or out / "data/demos"
-        explore_ds = _ensure_exploration(Path(explore_root), cfg.explore_episodes, cfg.data_seed, cfg.workers)
+        explore_ds = _ensure_exploration(
+            Path(explore_root), cfg.explore_episodes, cfg.data_seed, cfg.workers, may_extend=cfg.explore_root is None
+        )
         demo_ds = _ensure_demos(Path(demo_root), cfg.data_seed)
         probe_ds = (
             _ensure_exploration(out / "data/probe", cfg.probe_episodes, cfg.data_seed + 1, cfg.workers)
@@ -322,7 +333,8 @@ def run_experiment(cfg: ExperimentConfig) -> dict:
     results["timing_s"] = {**timer.stages, "total": round(time.perf_counter() - t_start, 1)}
     results["config"] = {
         "explore_episodes": cfg.explore_episodes, "m_values": list(cfg.m_values), "seeds": list(cfg.seeds),
-        "splits": list(cfg.splits), "pretrain_epochs": cfg.pretrain_epochs or 200, "lfd_epochs": cfg.lfd_epochs or 10000,
+        "splits": list(cfg.splits), "pretrain_epochs": cfg.pretrain_epochs or HapticLfdConfig.pretrain_epochs,
+        "lfd_epochs": cfg.lfd_epochs or HapticLfdConfig.lfd_epochs,
         "explore_root": str(explore_root), "demo_root": str(demo_root), "study_limits": STUDY_LIMITS,
     }
     results_dir = out / "results"
@@ -330,7 +342,7 @@ def run_experiment(cfg: ExperimentConfig) -> dict:
     (results_dir / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     from hapticlog import report
 
-    report.write_all(results, results_dir, played=played, generated=generated, grid_motion=grid_motion, by_name=by_name)
+    report.write_all(results, results_dir, played=played, generated=generated)
     if cfg.rrd is not None:
         _write_comparison_rrd(cfg, played, generated, grid_forces, by_name)
     return results
@@ -364,10 +376,9 @@ def analyse(cfg, runs, generated, played, grid_names, grid_motion, by_name) -> d
             "peak_normal_force_n": float("nan"),
         }
         if not gen.get("refused"):
-            n_played = len(gen["force"])
             case.update({
                 "played_motion_rmse_mm": 1000 * _rmse(gen["state"], ref["state"]),
-                "normal_force_rmse_n": float(np.sqrt(np.mean((gen["force"][:, 2] - ref["force"][:n_played, 2]) ** 2))),
+                "normal_force_rmse_n": _rmse(gen["force"][:, 2:3], ref["force"][:, 2:3]),
                 "force_rmse_n": _rmse(gen["force"][:, :3], ref["force"][:, :3]),
                 "peak_normal_force_n": float(gen["peak_normal_force"]),
             })

@@ -17,7 +17,7 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from hapticlog.dataset import HapticDatasetWriter, read_hapticlog_meta
+from hapticlog.dataset import HAPTICLOG_META, HapticDatasetWriter, read_hapticlog_meta
 from hapticlog.episode import Episode
 from hapticlog.errors import HapticlogError
 from hapticlog.sponges import random_sponge
@@ -157,7 +157,7 @@ def record_exploration(
             )
         writer = HapticDatasetWriter.open(root, "exploration", commit_every=commit_every)
     else:
-        if (root / "meta/hapticlog.json").exists():
+        if (root / HAPTICLOG_META).exists():
             raise HapticlogError(
                 f"{root} already holds a hapticlog dataset; pass --resume to continue it or choose a new --root"
             )
@@ -171,10 +171,11 @@ def record_exploration(
     with writer, sigterm_as_interrupt():
         try:
             for index, episode in explore_episodes(seed, range(start, episodes), workers, gui=gui):
-                writer.add_episode(episode, random_sponge(seed, index))
+                sponge = random_sponge(seed, index)
+                writer.add_episode(episode, sponge)
                 recorded += 1
                 if on_episode is not None:
-                    on_episode(index, episode, random_sponge(seed, index))
+                    on_episode(index, episode, sponge)
                 if progress is not None:
                     progress(start + recorded, episodes)
         except KeyboardInterrupt:
@@ -262,12 +263,22 @@ def record_demos(
     from hapticlog.sim.scene import DEFAULT_TABLE_HEIGHT
 
     root = Path(root)
-    own_robot = robot is None
-    robot = make_robot_from_spec("sim") if own_robot else robot
-    if own_robot or not robot.is_connected:
+    robot = make_robot_from_spec("sim") if robot is None else robot
+    connected_here = not robot.is_connected
+    if connected_here:
         robot.connect()
     simulated = is_simulated(robot)
-    recording = {"seed": seed, "robot": getattr(robot, "name", type(robot).__name__), "table_height": DEFAULT_TABLE_HEIGHT}
+    if not hasattr(robot, "start_kinaesthetic"):
+        raise HapticlogError(
+            f"robot {getattr(robot, 'name', type(robot).__name__)!r} has no kinaesthetic (gravity-compensation) "
+            "mode, so no demonstration can be recorded on it; see docs/robots.md"
+        )
+    try:  # check the demonstrator options before anything moves
+        DemonstratorConfig(**(demonstrator or {}))
+    except TypeError as err:
+        raise HapticlogError(f"--demonstrator-option: {err}") from None
+    table_height = getattr(robot, "table_height", DEFAULT_TABLE_HEIGHT)
+    recording = {"seed": seed, "robot": getattr(robot, "name", type(robot).__name__), "table_height": table_height}
     writer = HapticDatasetWriter.open_or_create(root, "demo", recording=recording, commit_every=1)
     t0 = time.perf_counter()
     recorded = 0
@@ -279,19 +290,20 @@ def record_demos(
             try:
                 for sponge in sponges:
                     index = writer.num_episodes
-                    paced = PacedRobot(robot) if self_paced else robot
                     if simulated:
                         robot.set_sponge(sponge)
                     elif prompt is not None:
                         prompt(f"mount sponge {sponge.name or sponge}, then press Enter")
-                    exploration = explore(paced)
+                    exploration = explore(PacedRobot(robot) if self_paced else robot)
+                    if not simulated and prompt is not None:
+                        prompt("press Enter, then wipe the table in circles for 20 s (the arm goes compliant)")
+                    # a fresh pacer for the demonstration, so the prompt's pause is not a "period"
+                    paced = PacedRobot(robot) if self_paced else robot
                     if simulated:
                         config = DemonstratorConfig(**{**(demonstrator or {}), "seed": demo_seed(seed, index)})
                         wipe = demonstrate(paced, config)
                         extra = {"demonstrator": dataclasses.asdict(config)}
                     else:
-                        if prompt is not None:
-                            prompt("press Enter, then wipe the table in circles for 20 s (the arm goes compliant)")
                         wipe = record_kinaesthetic(paced)
                         extra = {}
                     episode = Episode.concat([exploration, wipe])
@@ -307,6 +319,6 @@ def record_demos(
             except KeyboardInterrupt:
                 interrupted = True
     finally:
-        if own_robot:
+        if connected_here:
             robot.disconnect()
     return RecordSummary(root, recorded, writer.num_episodes, time.perf_counter() - t0, interrupted, jitter)

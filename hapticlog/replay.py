@@ -24,6 +24,7 @@ import numpy as np
 from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, PHASES, WIPE_FRAMES, WRENCH_NAMES, Episode
 from hapticlog.errors import HapticlogError
 from hapticlog.pacing import JitterReport, PacedRobot
+from hapticlog.recording import is_simulated
 from hapticlog.safety import (
     ForceMonitor,
     ForceStop,
@@ -200,12 +201,6 @@ def replay_metrics(wipe: Episode, reference: Episode) -> dict:
 # -- the two sources -------------------------------------------------------------------------
 
 
-def _is_sim(robot) -> bool:
-    from hapticlog.recording import is_simulated
-
-    return is_simulated(robot)
-
-
 def dataset_motion(dataset_dir: str | Path, episode: int) -> tuple[np.ndarray, Sponge, Episode]:
     """(2000, 3) measured wipe motion of a demonstration episode, its sponge, and the episode."""
     from hapticlog.dataset import HapticDataset
@@ -234,7 +229,7 @@ def policy_motion(policy_dir: str | Path, forces: np.ndarray) -> np.ndarray:
 def _explore(arm, sponge: Sponge | None) -> Episode:
     from hapticlog.exploration import explore
 
-    if sponge is not None and _is_sim(arm):
+    if sponge is not None and is_simulated(arm):
         arm.set_sponge(sponge)
     return explore(arm)
 
@@ -251,9 +246,9 @@ def replay_dataset(
     mounted sponge is the user's business and only the wipe is played (no exploration)."""
     limits = limits or default_limits(robot)
     motion, sponge, _ = dataset_motion(dataset_dir, episode)
-    arm = PacedRobot(robot) if pace else robot
-    exploration = _explore(arm, sponge) if _is_sim(robot) else None
-    result = replay_motion(arm, motion, limits, pace, on_frame=on_frame)
+    exploration = _explore(PacedRobot(robot) if pace else robot, sponge) if is_simulated(robot) else None
+    # replay_motion paces the playback with a pacer of its own: its jitter report is the playback's
+    result = replay_motion(robot, motion, limits, pace, on_frame=on_frame)
     parts = [exploration, result.episode] if exploration is not None else [result.episode]
     return ReplayRun(
         result, Episode.concat(parts), sponge, motion, exploration,
@@ -268,10 +263,10 @@ def replay_policy(
     """Explore (sim: on `sponge`), generate the wipe motion from the exploration wrench, play it.
     The recorded episode is the 400 exploration frames + the played frames, like a demonstration."""
     limits = limits or default_limits(robot)
-    arm = PacedRobot(robot) if pace else robot
-    exploration = _explore(arm, sponge)
+    exploration = _explore(PacedRobot(robot) if pace else robot, sponge)
     motion = policy_motion(policy_dir, exploration.force)
-    result = replay_motion(arm, motion, limits, pace, on_frame=on_frame)
+    # a fresh pacer for the playback, so the inference time is not counted as a late period
+    result = replay_motion(robot, motion, limits, pace, on_frame=on_frame)
     return ReplayRun(
         result, Episode.concat([exploration, result.episode]), sponge, motion, exploration,
         {"policy": str(Path(policy_dir).resolve())},

@@ -154,7 +154,7 @@ def plot_force_profile(played: dict, generated: dict, results: dict, path: Path)
     plt.close(fig)
 
 
-def write_all(results: dict, out: Path, *, played: dict | None = None, generated: dict | None = None, **_) -> None:
+def write_all(results: dict, out: Path, *, played: dict | None = None, generated: dict | None = None) -> None:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.md").write_text(markdown_table(results))

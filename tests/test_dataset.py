@@ -187,3 +187,37 @@ def test_context_exit_on_error_keeps_finished_episodes(tmp_path):
                 raise KeyboardInterrupt
     assert HapticDataset.open(root).num_episodes == 3
     shutil.rmtree(root)
+
+
+def test_commit_point_is_replaced_atomically_and_damage_is_named(tmp_path, monkeypatch):
+    """info.json is written to a temporary file and renamed: a crash before the rename leaves the
+    previous commit intact; a damaged info.json (written by something else) is one clear error."""
+    import os
+
+    root = tmp_path / "d"
+    eps = _episodes(4)
+    with HapticDatasetWriter.create(root, "exploration", commit_every=2) as w:
+        for i in range(2):
+            w.add_episode(eps[i], random_sponge(0, i))
+    real_replace = os.replace
+
+    def crash_on_info(src, dst):
+        if str(dst).endswith("info.json"):
+            raise KeyboardInterrupt("killed just before the commit point")
+        real_replace(src, dst)
+
+    w = HapticDatasetWriter.open(root, "exploration", commit_every=10)
+    w.add_episode(eps[2], random_sponge(0, 2))
+    monkeypatch.setattr(os, "replace", crash_on_info)
+    with pytest.raises(KeyboardInterrupt):
+        w.commit()
+    monkeypatch.setattr(os, "replace", real_replace)
+    assert json.loads((root / "meta/info.json").read_text())["total_episodes"] == 2
+    repair(root)
+    ds = HapticDataset.open(root)
+    assert ds.num_episodes == 2 and len(ds.sponges) == 2
+    (root / "meta/info.json").write_text('{"total_epi')
+    with pytest.raises(HapticlogError, match="info.json is missing or damaged"):
+        HapticDataset.open(root)
+    with pytest.raises(HapticlogError, match="info.json is missing or damaged"):
+        HapticDatasetWriter.open(root, "exploration")
