@@ -31,6 +31,7 @@ import numpy as np
 
 from hapticlog.episode import EXPLORATION_FRAMES, PRESS_FRAMES
 from hapticlog.errors import HapticlogError
+from hapticlog.metrics import rmse
 from hapticlog.sponges import GRID, Sponge
 
 # Paper Table I: which grid sponges train and which test, by (stiffness level, friction level).
@@ -354,12 +355,6 @@ def _nanmean(values) -> float:
     return float(v.mean()) if len(v) else float("nan")
 
 
-def _rmse(a: np.ndarray, b: np.ndarray) -> float:
-    n = min(len(a), len(b))
-    d = np.asarray(a[:n], dtype=np.float64) - b[:n]
-    return float(np.sqrt(np.mean(np.sum(d.reshape(n, -1) ** 2, axis=1))))
-
-
 def analyse(cfg, runs, generated, played, grid_names, grid_motion, by_name) -> dict:  # noqa: C901
     """Per (split, method, M): motion RMSE (generated vs demonstrated, mm), force-profile RMSE on
     playback (normal force and 3-D force, N, vs the demonstration's own playback)."""
@@ -370,16 +365,16 @@ def analyse(cfg, runs, generated, played, grid_names, grid_motion, by_name) -> d
             raise HapticlogError(f"the demonstration of {n} could not be played back: {ref['refused']}")
         case = {
             "split": split, "method": method, "M": m, "seed": s, "sponge": n,
-            "motion_rmse_mm": 1000 * _rmse(motion, grid_motion[by_name[n]]),
+            "motion_rmse_mm": 1000 * rmse(motion, grid_motion[by_name[n]]),
             "completed": bool(gen["completed"]), "refused": gen.get("refused"),
             "played_motion_rmse_mm": float("nan"), "normal_force_rmse_n": float("nan"), "force_rmse_n": float("nan"),
             "peak_normal_force_n": float("nan"),
         }
         if not gen.get("refused"):
             case.update({
-                "played_motion_rmse_mm": 1000 * _rmse(gen["state"], ref["state"]),
-                "normal_force_rmse_n": _rmse(gen["force"][:, 2:3], ref["force"][:, 2:3]),
-                "force_rmse_n": _rmse(gen["force"][:, :3], ref["force"][:, :3]),
+                "played_motion_rmse_mm": 1000 * rmse(gen["state"], ref["state"]),
+                "normal_force_rmse_n": rmse(gen["force"][:, 2:3], ref["force"][:, 2:3]),
+                "force_rmse_n": rmse(gen["force"][:, :3], ref["force"][:, :3]),
                 "peak_normal_force_n": float(gen["peak_normal_force"]),
             })
         per_case.append(case)

@@ -23,6 +23,7 @@ import numpy as np
 
 from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, PHASES, WIPE_FRAMES, WRENCH_NAMES, Episode
 from hapticlog.errors import HapticlogError
+from hapticlog.metrics import episode_metrics
 from hapticlog.pacing import JitterReport, PacedRobot
 from hapticlog.recording import is_simulated
 from hapticlog.safety import (
@@ -177,25 +178,10 @@ def find_reference(reference_dir: str | Path, sponge: Sponge) -> tuple[int, Epis
 
 
 def replay_metrics(wipe: Episode, reference: Episode) -> dict:
-    """RMS differences between a played wipe (frames from playback start) and the reference
-    demonstration's wipe (its frames 400-2399), over the frames both have:
-
-    * motion_rmse_m: sqrt(mean ||p_played - p_ref||^2), measured positions, xyz;
-    * normal_force_rmse_n: sqrt(mean (fz_played - fz_ref)^2);
-    * force_rmse_n: sqrt(mean ||f_played - f_ref||^2) over the force vector (fx, fy, fz);
-    * wrench_rmse: sqrt(mean over frames and the six channels of the squared difference) (N and N·m).
-    """
+    """`hapticlog.metrics.episode_metrics` of a played wipe (frames from playback start) against
+    the reference demonstration's wipe (its frames 400-2399), the paper's Table II comparison."""
     ref = reference.slice(EXPLORATION_FRAMES, DEMO_FRAMES) if len(reference) >= DEMO_FRAMES else reference
-    n = min(len(wipe), len(ref))
-    dp = wipe.state[:n].astype(np.float64) - ref.state[:n]
-    dw = wipe.force[:n].astype(np.float64) - ref.force[:n]
-    return {
-        "frames_compared": int(n),
-        "motion_rmse_m": float(np.sqrt(np.mean(np.sum(dp**2, axis=1)))),
-        "normal_force_rmse_n": float(np.sqrt(np.mean(dw[:, 2] ** 2))),
-        "force_rmse_n": float(np.sqrt(np.mean(np.sum(dw[:, :3] ** 2, axis=1)))),
-        "wrench_rmse": float(np.sqrt(np.mean(dw**2))),
-    }
+    return episode_metrics(wipe, ref)
 
 
 # -- the two sources -------------------------------------------------------------------------

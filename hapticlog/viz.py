@@ -38,6 +38,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from hapticlog.episode import FPS, PHASES, WRENCH_NAMES, Episode
+from hapticlog.metrics import episode_metrics
 from hapticlog.sponges import Sponge
 
 FRAME_TIMELINE = "frame"
@@ -345,16 +346,10 @@ def log_episode(
 
 
 def comparison_metrics(generated: Episode, reference: Episode) -> dict[str, float]:
-    """RMS differences over the frames both episodes have (aligned from frame 0)."""
-    n = min(len(generated), len(reference))
-    fz = WRENCH_NAMES.index("fz")
-    d_fz = generated.force[:n, fz].astype(np.float64) - reference.force[:n, fz]
-    d_path = np.linalg.norm(generated.state[:n].astype(np.float64) - reference.state[:n], axis=1)
-    return {
-        "frames_compared": float(n),
-        "fz_rmse": float(np.sqrt(np.mean(d_fz**2))),
-        "path_rmse": float(np.sqrt(np.mean(d_path**2))),
-    }
+    """RMS differences over the frames both episodes have (aligned from frame 0), as shown in the
+    comparison view's summary (hapticlog.metrics.episode_metrics)."""
+    m = episode_metrics(generated, reference)
+    return {"frames_compared": float(m["frames_compared"]), "fz_rmse": m["normal_force_rmse_n"], "path_rmse": m["motion_rmse_m"]}
 
 
 def log_comparison(

@@ -1,0 +1,33 @@
+"""The RMS differences hapticlog reports between a played (or generated) episode and a reference:
+one definition for `hapticlog replay`, the Rerun comparison view and the experiment."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hapticlog.episode import Episode
+
+
+def rmse(a: np.ndarray, b: np.ndarray) -> float:
+    """sqrt(mean over frames of ||a_t - b_t||^2), over the frames both (T, ...) arrays have."""
+    n = min(len(a), len(b))
+    d = np.asarray(a[:n], dtype=np.float64) - np.asarray(b[:n], dtype=np.float64)
+    return float(np.sqrt(np.mean(np.sum(d.reshape(n, -1) ** 2, axis=1))))
+
+
+def episode_metrics(played: Episode, reference: Episode) -> dict:
+    """Frame-aligned from frame 0, over the frames both have:
+
+    * motion_rmse_m: measured positions, xyz (m);
+    * normal_force_rmse_n: fz (N);
+    * force_rmse_n: the force vector (fx, fy, fz) (N);
+    * wrench_rmse: all six channels, per-channel mean (N and N·m mixed).
+    """
+    n = min(len(played), len(reference))
+    return {
+        "frames_compared": int(n),
+        "motion_rmse_m": rmse(played.state, reference.state),
+        "normal_force_rmse_n": rmse(played.force[:, 2:3], reference.force[:, 2:3]),
+        "force_rmse_n": rmse(played.force[:, :3], reference.force[:, :3]),
+        "wrench_rmse": rmse(played.force, reference.force) / np.sqrt(6.0),
+    }
