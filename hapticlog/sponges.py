@@ -13,6 +13,8 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from hapticlog.errors import HapticlogError
+
 # The paper's ranges (Sec. IV-C-1).
 STIFFNESS_RANGE = (80.0, 1000.0)
 LATERAL_FRICTION_RANGE = (0.2, 8.0)
@@ -111,7 +113,22 @@ def random_sponge(seed: int, index: int) -> Sponge:
 
 def parse_sponges(spec: str) -> list[Sponge]:
     """`all`, or a comma-separated list of grid names (`k1-f1,k4-f3`) and custom sponges written
-    `k=300:mu=1.5:spin=0.4` (spin optional, default a quarter of mu)."""
+    `k=300:mu=1.5:spin=0.4` (spin optional, default a quarter of mu). A bad spec is a
+    HapticlogError naming the offending item."""
+    try:
+        return _parse_sponges(spec)
+    except ValueError as err:
+        raise HapticlogError(str(err)) from None
+
+
+def parse_one_sponge(spec: str, option: str = "--sponge") -> Sponge:
+    sponges = parse_sponges(spec)
+    if len(sponges) != 1:
+        raise HapticlogError(f"{option} must name exactly one sponge, got {len(sponges)} from {spec!r}")
+    return sponges[0]
+
+
+def _parse_sponges(spec: str) -> list[Sponge]:
     spec = spec.strip()
     if spec == "all":
         return list(GRID.values())

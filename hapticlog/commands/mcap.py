@@ -32,18 +32,6 @@ def _export_group() -> None:
     """Export hapticlog episodes to other formats."""
 
 
-def _one_sponge(spec: str):
-    from hapticlog.sponges import parse_sponges
-
-    try:
-        sponges = parse_sponges(spec)
-    except ValueError as err:
-        raise HapticlogError(str(err)) from None
-    if len(sponges) != 1:
-        raise HapticlogError(f"--sponge must name exactly one sponge, got {len(sponges)} from {spec!r}")
-    return sponges[0]
-
-
 @import_app.command("mcap")
 def import_mcap(
     file: Path = typer.Argument(..., help="A ROS 2 bag: an .mcap file or a rosbag2 directory of .mcap files."),
@@ -84,7 +72,9 @@ def import_mcap(
 
     if kind not in mcap_io.KINDS:
         raise HapticlogError(f"unknown --kind {kind!r}; expected demo, exploration or auto")
-    the_sponge = _one_sponge(sponge)
+    from hapticlog.sponges import parse_one_sponge
+
+    the_sponge = parse_one_sponge(sponge)
     from hapticlog.dataset import HAPTICLOG_META, HapticDatasetWriter, read_hapticlog_meta
 
     existing = (root / HAPTICLOG_META).exists()

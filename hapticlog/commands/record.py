@@ -136,10 +136,7 @@ def demo(
     from hapticlog.recording import make_robot_from_spec, record_demos
     from hapticlog.sponges import parse_sponges
 
-    try:
-        chosen = parse_sponges(sponges)
-    except ValueError as err:
-        raise HapticlogError(str(err)) from None
+    chosen = parse_sponges(sponges)
     arm = make_robot_from_spec(robot, parse_options(robot_option))
     with rerun_sink("hapticlog_demo", rerun, rrd) as log:
         summary = record_demos(

@@ -59,17 +59,9 @@ def replay(
     from hapticlog.commands.record import parse_options
     from hapticlog.recording import is_simulated, make_robot_from_spec, sigterm_as_interrupt
     from hapticlog.safety import SafetyLimits
-    from hapticlog.sponges import parse_sponges
+    from hapticlog.sponges import parse_one_sponge
 
-    chosen = None
-    if sponge is not None:
-        try:
-            found = parse_sponges(sponge)
-        except ValueError as err:
-            raise HapticlogError(str(err)) from None
-        if len(found) != 1:
-            raise HapticlogError(f"--sponge names {len(found)} sponges; give one")
-        chosen = found[0]
+    chosen = parse_one_sponge(sponge) if sponge is not None else None
 
     arm = make_robot_from_spec(robot, parse_options(robot_option))
     arm.connect()

@@ -71,10 +71,7 @@ def lfd_cmd(
         raise HapticlogError("give either --encoder or --no-pretrain, not both")
     if not no_pretrain and encoder is None:
         raise HapticlogError("--encoder is required (or --no-pretrain for the baseline)")
-    try:
-        sponges = parse_sponges(train_sponges)
-    except ValueError as err:
-        raise HapticlogError(str(err)) from None
+    sponges = parse_sponges(train_sponges)
     unnamed = [s for s in sponges if s.name is None]
     if unnamed:
         raise HapticlogError("--train-sponges takes grid sponge names (like k1-f1), not custom values")
