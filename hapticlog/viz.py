@@ -38,6 +38,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from hapticlog.episode import FPS, PHASES, WRENCH_NAMES, Episode
+from hapticlog.errors import HapticlogError
 from hapticlog.metrics import episode_metrics
 from hapticlog.sponges import Sponge
 
@@ -90,6 +91,8 @@ def make_recording(
     """
     if rrd_path is None and not spawn:
         raise ValueError("make_recording needs an rrd_path, spawn=True, or both")
+    if rrd_path is not None:
+        check_rrd_path(rrd_path)
     rec = rr.RecordingStream(application_id, recording_id=recording_id)
     if spawn:
         rr.spawn(port=spawn_port, connect=False, recording=rec, executable_path=_viewer_executable())
@@ -104,6 +107,13 @@ def make_recording(
     else:
         rec.connect_grpc(f"rerun+http://127.0.0.1:{spawn_port}/proxy", default_blueprint=blueprint)
     return rec
+
+
+def check_rrd_path(path: str | Path) -> None:
+    """Refuse, before any work is done, an .rrd path whose directory does not exist."""
+    parent = Path(path).parent
+    if not parent.exists():
+        raise HapticlogError(f"cannot write {path}: the directory {parent} does not exist")
 
 
 def _viewer_executable() -> str | None:

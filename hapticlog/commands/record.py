@@ -61,8 +61,6 @@ def rerun_sink(application: str, live: bool, rrd: Path | None) -> Iterator:
         return
     from hapticlog import viz
 
-    if rrd is not None and not rrd.parent.exists():
-        raise HapticlogError(f"cannot write {rrd}: the directory {rrd.parent} does not exist")
     rec = viz.make_recording(application, rrd_path=rrd, spawn=live)
 
     def log(index: int, episode, sponge) -> None:

@@ -52,8 +52,10 @@ def replay(
         raise HapticlogError("--policy needs --sponge NAME (a grid name like k2-f2, or k=..:mu=..)")
     if dataset is not None and sponge is not None:
         raise HapticlogError("--sponge goes with --policy; a --dataset episode brings its own sponge")
-    if rrd is not None and not rrd.parent.exists():
-        raise HapticlogError(f"cannot write {rrd}: the directory {rrd.parent} does not exist")
+    if rrd is not None:
+        from hapticlog.viz import check_rrd_path
+
+        check_rrd_path(rrd)  # before the arm moves
 
     from hapticlog import replay as rp
     from hapticlog.commands.record import parse_options

@@ -7,7 +7,6 @@ from typing import Annotated
 
 import typer
 
-from hapticlog.errors import HapticlogError
 
 
 def view(
@@ -29,8 +28,6 @@ def view(
     recording = ds.meta.get("recording") or {}
     table_height = float(recording.get("table_height", viz.DEFAULT_TABLE_HEIGHT))
 
-    if rrd is not None and not rrd.parent.exists():
-        raise HapticlogError(f"cannot write {rrd}: the directory {rrd.parent} does not exist")
     blueprint = viz.default_blueprint("episode", demo=viz.is_demonstration(ep))
     rec = viz.make_recording("hapticlog", rrd_path=rrd, spawn=rrd is None, blueprint=blueprint)
     rec.send_recording_name(f"{Path(root).name} episode {episode} ({ds.kind})")
