@@ -56,8 +56,8 @@ class PyBulletIiwaConfig(RobotConfig):
     stiffness: float = _DEFAULT.stiffness
     lateral_friction: float = _DEFAULT.lateral_friction
     spinning_friction: float = _DEFAULT.spinning_friction
-    # The simulation runs as fast as it can; a recorder paces it. Pacing here is not implemented.
-    realtime: bool = False
+    # No pacing field: the simulation runs as fast as it can and the recorder or player paces it
+    # (`--realtime`, hapticlog.pacing.PacedRobot), as it does a real arm.
 
 
 class PyBulletIiwa(Robot):
