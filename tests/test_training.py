@@ -199,15 +199,6 @@ def test_bad_inputs_raise_hapticlog_errors(encoder_dir, tmp_path):
         hapticlog.generate_motion(out, f[:, :399])
 
 
-def _has_dataset_api():
-    try:
-        from hapticlog.dataset import HapticDataset, write_dataset  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-@pytest.mark.skipif(not _has_dataset_api(), reason="hapticlog.dataset not available")
 def test_cli_pretrain_and_lfd(tmp_path):
     from typer.testing import CliRunner
 
