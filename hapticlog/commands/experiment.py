@@ -49,8 +49,10 @@ def demo(
     out: Annotated[Path, typer.Option("--out", help="Output folder (data is reused on a second run).")] = Path("runs/demo"),
     workers: Annotated[int, typer.Option("--workers", min=1, help="Simulation processes.")] = 2,
 ) -> None:
-    """The whole pipeline, small: 200 explorations, 12 demonstrations, one split (friction
-    extrapolation), one seed, baseline and pre-trained, playback, a Rerun recording, a results table."""
+    """The whole pipeline, small (about a minute): the README's main job.
+
+    200 explorations, 12 demonstrations, one split (friction extrapolation), one seed, baseline
+    and pre-trained, playback, a Rerun recording and a results table."""
     from hapticlog.experiment import ExperimentConfig, run_experiment
 
     cfg = ExperimentConfig(

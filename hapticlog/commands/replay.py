@@ -44,8 +44,10 @@ def replay(
     rerun: Annotated[bool, typer.Option("--rerun", help="Live view of the replay in a spawned Rerun viewer.")] = False,
     rrd: Annotated[Path | None, typer.Option("--rrd", help="Save the Rerun recording to this .rrd file.", dir_okay=False)] = None,
 ) -> None:
-    """Replay a wiping motion open loop: a policy's (explore, generate, play) or a recorded
-    demonstration's; print motion / force RMSE against a reference demonstration."""
+    """Play a wiping motion back open loop, with safety limits and force RMSE.
+
+    The motion is a policy's (explore the sponge, generate, play) or a recorded demonstration's;
+    with --reference, motion and force-profile RMSE against a demonstration of the same sponge."""
     if (policy is None) == (dataset is None):
         raise HapticlogError("give exactly one of --policy DIR (with --sponge) or --dataset DIR (with --episode)")
     if policy is not None and sponge is None:

@@ -17,8 +17,9 @@ def view(
         typer.Option("--rrd", help="Write a Rerun .rrd file here instead of spawning a viewer.", dir_okay=False),
     ] = None,
 ) -> None:
-    """Show one episode: the six wrench channels, its phases, the measured and commanded
-    end-effector paths in 3D, the sponge, and for demonstrations the table and the normal force."""
+    """Show one episode in Rerun: wrench channels with phases, 3D paths, the sponge.
+
+    For demonstrations also the table and the normal force. Without --rrd a viewer is spawned."""
     from hapticlog import viz  # imports rerun
     from hapticlog.dataset import HapticDataset
 
