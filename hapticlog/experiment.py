@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import multiprocessing
+import sys
 import time
 from pathlib import Path
 
@@ -80,7 +81,7 @@ class ExperimentConfig:
     lfd_epochs: int | None = None  # None: the paper's 10000
     exploratory_actions: bool = True  # Fig. 7: encoders on pressing only / lateral only
     rrd: Path | None = None  # a Rerun recording of one test sponge's generated vs reference motion
-    progress: bool = True
+    progress: bool = dataclasses.field(default_factory=lambda: sys.stderr.isatty())  # bars only on a terminal
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
@@ -437,6 +438,8 @@ def latent_analysis(cfg, enc_dirs, action_dirs, runs, grid_names, grid_forces, p
 def _write_comparison_rrd(cfg, played, generated, grid_forces, by_name) -> None:
     """Generated (pre-trained M_max and baseline, first seed) vs the demonstration playback on the
     first test sponge of the first split."""
+    import rerun as rr
+
     from hapticlog import viz
     from hapticlog.episode import PHASES, Episode
 
@@ -450,8 +453,11 @@ def _write_comparison_rrd(cfg, played, generated, grid_forces, by_name) -> None:
 
     rec = viz.make_recording("hapticlog_experiment", rrd_path=cfg.rrd, blueprint=viz.comparison_blueprint("pretrained"))
     ref = ep(played[f"demo|{n}"])
+    viz.log_episode(rec, ref, GRID[n], prefix="demonstration_playback")
     for method, mm in (("pretrained", m), ("baseline", None)):
         r = played["|".join(map(str, (split, method, mm, s, n)))]
-        if not r.get("refused"):
+        if r.get("refused"):  # nothing was played: say so where the comparison would be
+            rec.log(f"{method}/refused", rr.TextDocument(f"playback refused: {r['refused']}"), static=True)
+        else:
             viz.log_comparison(rec, ep(r), ref, prefix=method, sponge=GRID[n])
     viz.finish(rec)
