@@ -155,6 +155,12 @@ def record_exploration(
                 f"--resume: {root} was recorded with --seed {prior.get('seed')}, not {seed}; "
                 "resuming with another seed would mix two sponge sequences"
             )
+        for key in ("sampling", "physics_hz", "table_height"):
+            if key in prior and prior[key] != recording[key]:
+                raise HapticlogError(
+                    f"--resume: {root} was recorded with {key}={prior[key]!r}, this version records "
+                    f"{key}={recording[key]!r}; the resumed episodes would not match the earlier ones"
+                )
         writer = HapticDatasetWriter.open(root, "exploration", commit_every=commit_every)
     else:
         if (root / HAPTICLOG_META).exists():

@@ -160,3 +160,17 @@ def test_robot_types_resolve_through_lerobot_registry():
     with pytest.raises(HapticlogError, match="robot 'sim'.*unexpected keyword"):
         make_robot_from_spec("sim", {"wheels": 4})
     assert type(make_robot_from_spec("sim")).__name__ == "PyBulletIiwa"
+
+
+def test_resume_refuses_a_dataset_recorded_with_other_physics(tmp_path):
+    from hapticlog.errors import HapticlogError
+
+    root = tmp_path / "x"
+    record_exploration(root, 2, 0)
+    meta_path = root / "meta/hapticlog.json"
+    meta = json.loads(meta_path.read_text())
+    meta["recording"]["physics_hz"] = 240
+    meta_path.write_text(json.dumps(meta))
+    with pytest.raises(HapticlogError, match="physics_hz=240"):
+        record_exploration(root, 3, 0, resume=True)
+    assert HapticDataset.open(root).num_episodes == 2
