@@ -51,32 +51,19 @@ def _plugin():
 
 
 def _as_forces(forces: Any, config, what: str = "exploration wrench") -> np.ndarray:
-    f = np.asarray(forces)
-    want = (config.exploration_frames, config.force_channels)
-    if f.ndim != 3 or f.shape[1:] != want:
-        raise HapticlogError(
-            f"{what} must have shape (episodes, {want[0]}, {want[1]}) "
-            f"({want[0]} frames of fx,fy,fz,tx,ty,tz), got {tuple(f.shape)}"
-        )
-    if f.shape[0] == 0:
-        raise HapticlogError(f"{what} has no episodes")
-    if not np.isfinite(f).all():
-        raise HapticlogError(f"{what} contains NaN or inf values")
-    return f.astype(np.float32, copy=False)
+    if np.ndim(forces) != 3:  # training takes episode batches only, never one bare episode
+        raise HapticlogError(f"{what} must have shape (episodes, {config.exploration_frames}, "
+                             f"{config.force_channels}), got {np.shape(forces)}")
+    return _wrap(lambda: _plugin().check_exploration(forces, config, what)).astype(np.float32, copy=False)
 
 
 def _as_motion(motion: Any, config, n: int) -> np.ndarray:
-    m = np.asarray(motion)
-    want = (config.motion_frames, config.motion_channels)
-    if m.ndim != 3 or m.shape[1:] != want:
-        raise HapticlogError(
-            f"demonstrated motion must have shape (episodes, {want[0]}, {want[1]}) (x,y,z in m), "
-            f"got {tuple(m.shape)}"
-        )
+    if np.ndim(motion) != 3:
+        raise HapticlogError(f"demonstrated motion must have shape (episodes, {config.motion_frames}, "
+                             f"{config.motion_channels}), got {np.shape(motion)}")
+    m = _wrap(lambda: _plugin().check_motion(motion, config, "demonstrated motion"))
     if m.shape[0] != n:
         raise HapticlogError(f"{n} demonstration explorations but {m.shape[0]} demonstrated motions")
-    if not np.isfinite(m).all():
-        raise HapticlogError("demonstrated motion contains NaN or inf values")
     return m.astype(np.float32, copy=False)
 
 

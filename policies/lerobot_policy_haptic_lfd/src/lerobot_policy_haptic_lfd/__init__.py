@@ -8,6 +8,8 @@ processor steps with ProcessorStepRegistry; LeRobot's register_third_party_plugi
 from .configuration_haptic_lfd import ACTION_KEY, FORCE_KEY, HapticLfdConfig, HapticLfdError
 from .modeling_haptic_lfd import HapticLfdPolicy, check_checkpoint_type
 from .processor_haptic_lfd import (
+    check_exploration,
+    check_motion,
     compute_stats,
     design_butterworth,
     filter_wrench,
@@ -21,6 +23,8 @@ __all__ = [
     "HapticLfdError",
     "HapticLfdPolicy",
     "check_checkpoint_type",
+    "check_exploration",
+    "check_motion",
     "compute_stats",
     "design_butterworth",
     "filter_wrench",

@@ -109,36 +109,28 @@ def compute_stats(
     return stats
 
 
-def check_exploration(forces: Any, config: HapticLfdConfig) -> np.ndarray:
+def _check_batch(x: Any, frames: int, channels: int, what: str, layout: str) -> np.ndarray:
+    """(E, T, C) or (T, C) -> (E, T, C) array with the expected (T, C), non-empty and finite."""
+    a = x.detach().cpu().numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
+    if a.ndim == 2:
+        a = a[None]
+    if a.ndim != 3 or a.shape[1:] != (frames, channels):
+        raise HapticLfdError(f"{what} must have shape (batch, {frames}, {channels}) ({layout}), got {tuple(a.shape)}")
+    if a.shape[0] == 0:
+        raise HapticLfdError(f"{what} batch is empty")
+    if not np.isfinite(a).all():
+        raise HapticLfdError(f"{what} contains NaN or inf values")
+    return a
+
+
+def check_exploration(forces: Any, config: HapticLfdConfig, what: str = "exploration wrench") -> np.ndarray:
     """(E, T, C) or (T, C) exploration wrench -> (E, T, C) float array, or one clear error."""
-    f = forces.detach().cpu().numpy() if isinstance(forces, torch.Tensor) else np.asarray(forces)
-    if f.ndim == 2:
-        f = f[None]
-    want = (config.exploration_frames, config.force_channels)
-    if f.ndim != 3 or f.shape[1:] != want:
-        raise HapticLfdError(
-            f"exploration wrench must have shape (batch, {want[0]}, {want[1]}) "
-            f"({want[0]} frames of fx,fy,fz,tx,ty,tz), got {tuple(f.shape)}"
-        )
-    if f.shape[0] == 0:
-        raise HapticLfdError("exploration wrench batch is empty")
-    if not np.isfinite(f).all():
-        raise HapticLfdError("exploration wrench contains NaN or inf values")
-    return f
+    frames = config.exploration_frames
+    return _check_batch(forces, frames, config.force_channels, what, f"{frames} frames of fx,fy,fz,tx,ty,tz")
 
 
-def check_motion(motion: Any, config: HapticLfdConfig) -> np.ndarray:
-    m = motion.detach().cpu().numpy() if isinstance(motion, torch.Tensor) else np.asarray(motion)
-    if m.ndim == 2:
-        m = m[None]
-    want = (config.motion_frames, config.motion_channels)
-    if m.ndim != 3 or m.shape[1:] != want:
-        raise HapticLfdError(
-            f"wiping motion must have shape (batch, {want[0]}, {want[1]}) (x,y,z in m), got {tuple(m.shape)}"
-        )
-    if not np.isfinite(m).all():
-        raise HapticLfdError("wiping motion contains NaN or inf values")
-    return m
+def check_motion(motion: Any, config: HapticLfdConfig, what: str = "wiping motion") -> np.ndarray:
+    return _check_batch(motion, config.motion_frames, config.motion_channels, what, "x,y,z in m")
 
 
 # ------------------------------------------------------------------------------------------------
