@@ -55,21 +55,22 @@ from hapticlog.episode import (
     exploration_phases,
 )
 from hapticlog.errors import HapticlogError
+from hapticlog.ros_topics import (  # noqa: F401  (re-exported: the module's public defaults)
+    DEFAULT_COMMAND_TOPIC,
+    DEFAULT_CONTACT_THRESHOLD_N,
+    DEFAULT_FRAME_ID,
+    DEFAULT_MAX_GAP_S,
+    DEFAULT_POSE_TOPIC,
+    DEFAULT_WRENCH_TOPIC,
+    PHASE_TOPIC,
+)
 
 WRENCH_TYPE = "geometry_msgs/msg/WrenchStamped"
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
 STRING_TYPE = "std_msgs/msg/String"
 
-DEFAULT_WRENCH_TOPIC = "/ft_sensor/wrench"
-DEFAULT_POSE_TOPIC = "/ee_pose"
-DEFAULT_COMMAND_TOPIC = "/ee_pose_command"
-PHASE_TOPIC = "/hapticlog/phase"
-DEFAULT_FRAME_ID = "world"
-
 FRAME_NS = 1_000_000_000 // FPS  # 10 ms
 MAX_POSITION_M = 10.0
-DEFAULT_CONTACT_THRESHOLD_N = 1.0
-DEFAULT_MAX_GAP_S = 0.1
 KINDS = ("auto", "exploration", "demo")
 
 # ROS 2 (Humble/Jazzy) concatenated message definitions, as rosbag2 stores them in MCAP schemas.

@@ -12,14 +12,19 @@ from pathlib import Path
 import typer
 
 from hapticlog.errors import HapticlogError
+from hapticlog.ros_topics import (
+    DEFAULT_COMMAND_TOPIC,
+    DEFAULT_CONTACT_THRESHOLD_N,
+    DEFAULT_FRAME_ID,
+    DEFAULT_MAX_GAP_S,
+    DEFAULT_POSE_TOPIC,
+    DEFAULT_WRENCH_TOPIC,
+    PHASE_TOPIC,
+)
 
 import_app = typer.Typer(no_args_is_help=True, help="Import recordings into a hapticlog dataset.")
 export_app = typer.Typer(no_args_is_help=True, help="Export hapticlog episodes to other formats.")
 
-_DEFAULT_WRENCH = "/ft_sensor/wrench"  # same defaults as hapticlog.mcap_io, without importing it
-_DEFAULT_POSE = "/ee_pose"
-_DEFAULT_COMMAND = "/ee_pose_command"
-_PHASE_TOPIC = "/hapticlog/phase"
 
 
 @import_app.callback()
@@ -39,8 +44,8 @@ def import_mcap(
     sponge: str = typer.Option(
         ..., "--sponge", help="The sponge used: a grid name (k2-f1) or k=300:mu=1.5[:spin=0.4] (a label, never an input)."
     ),
-    wrench_topic: str = typer.Option(_DEFAULT_WRENCH, "--wrench-topic", help="geometry_msgs/msg/WrenchStamped topic."),
-    pose_topic: str = typer.Option(_DEFAULT_POSE, "--pose-topic", help="geometry_msgs/msg/PoseStamped measured pose topic."),
+    wrench_topic: str = typer.Option(DEFAULT_WRENCH_TOPIC, "--wrench-topic", help="geometry_msgs/msg/WrenchStamped topic."),
+    pose_topic: str = typer.Option(DEFAULT_POSE_TOPIC, "--pose-topic", help="geometry_msgs/msg/PoseStamped measured pose topic."),
     command_topic: str | None = typer.Option(
         None, "--command-topic", help="PoseStamped commanded pose topic; without it action[t] = measured position at t+1."
     ),
@@ -54,15 +59,15 @@ def import_mcap(
         None, "--demo-start", help="Wipe start, seconds from the start of the topics' overlap."
     ),
     contact_threshold: float = typer.Option(
-        1.0, "--contact-threshold", help="|fz| in N that marks first contact (the default exploration start)."
+        DEFAULT_CONTACT_THRESHOLD_N, "--contact-threshold", help="|fz| in N that marks first contact (the default exploration start)."
     ),
     phase_topic: str = typer.Option(
-        _PHASE_TOPIC, "--phase-topic", help="std_msgs/msg/String phase marks used for the split when present."
+        PHASE_TOPIC, "--phase-topic", help="std_msgs/msg/String phase marks used for the split when present."
     ),
     ignore_phase_topic: bool = typer.Option(False, "--ignore-phase-topic", help="Split by the flags/contact rule only."),
     wrench_frame: str | None = typer.Option(None, "--wrench-frame", help="Expected frame_id of the wrench topic."),
     pose_frame: str | None = typer.Option(None, "--pose-frame", help="Expected frame_id of the pose topic."),
-    max_gap: float = typer.Option(0.1, "--max-gap", help="Longest tolerated gap between messages of a topic, s."),
+    max_gap: float = typer.Option(DEFAULT_MAX_GAP_S, "--max-gap", help="Longest tolerated gap between messages of a topic, s."),
     recover: bool = typer.Option(
         False, "--recover", help="Import the messages before the damage of a truncated or corrupt file."
     ),
@@ -118,14 +123,14 @@ def export_mcap(
     root: Path = typer.Argument(..., help="A hapticlog dataset directory."),
     episode: int = typer.Option(..., "--episode", help="Episode index."),
     out: Path = typer.Option(..., "--out", help="The .mcap file to write (must not exist)."),
-    wrench_topic: str = typer.Option(_DEFAULT_WRENCH, "--wrench-topic"),
-    pose_topic: str = typer.Option(_DEFAULT_POSE, "--pose-topic"),
-    command_topic: str = typer.Option(_DEFAULT_COMMAND, "--command-topic", help="Topic for the commanded position."),
-    frame_id: str = typer.Option("world", "--frame-id", help="header.frame_id of every message."),
+    wrench_topic: str = typer.Option(DEFAULT_WRENCH_TOPIC, "--wrench-topic"),
+    pose_topic: str = typer.Option(DEFAULT_POSE_TOPIC, "--pose-topic"),
+    command_topic: str = typer.Option(DEFAULT_COMMAND_TOPIC, "--command-topic", help="Topic for the commanded position."),
+    frame_id: str = typer.Option(DEFAULT_FRAME_ID, "--frame-id", help="header.frame_id of every message."),
     start_ns: int | None = typer.Option(
         None, "--start-ns", help="Stamp of frame 0 in ns since the epoch (default: now, whole 10 ms)."
     ),
-    no_phase: bool = typer.Option(False, "--no-phase", help=f"Do not write the {_PHASE_TOPIC} topic."),
+    no_phase: bool = typer.Option(False, "--no-phase", help=f"Do not write the {PHASE_TOPIC} topic."),
 ) -> None:
     """Write one dataset episode as a ROS 2 MCAP bag (Foxglove, ros2 bag play)."""
     from hapticlog import mcap_io
@@ -142,7 +147,7 @@ def export_mcap(
         pose_topic,
         frame_id,
         command_topic=command_topic,
-        phase_topic=None if no_phase else _PHASE_TOPIC,
+        phase_topic=None if no_phase else PHASE_TOPIC,
         start_time_ns=start_ns,
         metadata=meta,
     )
