@@ -266,7 +266,7 @@ def record_demos(
     from hapticlog.demonstrator import DemonstratorConfig, demonstrate, record_kinaesthetic
     from hapticlog.exploration import explore
     from hapticlog.pacing import PacedRobot
-    from hapticlog.sim.scene import DEFAULT_TABLE_HEIGHT
+    from hapticlog.workspace import DEFAULT_TABLE_HEIGHT
 
     root = Path(root)
     robot = make_robot_from_spec("sim") if robot is None else robot

@@ -71,7 +71,7 @@ class SafetyLimits:
         **kwargs,
     ) -> SafetyLimits:
         """Box over the table footprint, z in [table_height - below, table_height + above]."""
-        from hapticlog.sim.scene import DEFAULT_TABLE_HEIGHT, TABLE_CENTRE_XY, TABLE_HALF_EXTENTS
+        from hapticlog.workspace import DEFAULT_TABLE_HEIGHT, TABLE_CENTRE_XY, TABLE_HALF_EXTENTS
 
         th = DEFAULT_TABLE_HEIGHT if table_height is None else float(table_height)
         cx, cy = TABLE_CENTRE_XY if centre_xy is None else centre_xy

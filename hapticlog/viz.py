@@ -41,16 +41,13 @@ from hapticlog.episode import FPS, PHASES, WRENCH_NAMES, Episode
 from hapticlog.errors import HapticlogError
 from hapticlog.metrics import episode_metrics
 from hapticlog.sponges import Sponge
+from hapticlog.workspace import DEFAULT_TABLE_HEIGHT, TABLE_CENTRE_XY, TABLE_HALF_EXTENTS
 
 FRAME_TIMELINE = "frame"
 TIME_TIMELINE = "time"
 
-# The simulated table (hapticlog.sim.scene, mirrored here so viz does not import pybullet):
-# top face at world z = 0.20 m, footprint x in [0.30, 0.90], y in [-0.40, 0.40]. Every logging
-# function takes `table_height`; the drawn footprint grows to cover any path that leaves it.
-DEFAULT_TABLE_HEIGHT = 0.20
-TABLE_CENTRE_XY = (0.60, 0.0)
-TABLE_HALF_EXTENTS = (0.30, 0.40)
+# The table is drawn from hapticlog.workspace. Every logging function takes `table_height`; the
+# drawn footprint grows to cover any path that leaves it.
 TABLE_THICKNESS = 0.02  # m, only for drawing
 TABLE_MARGIN = 0.05  # m of table kept around a path that leaves the footprint
 

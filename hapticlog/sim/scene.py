@@ -47,9 +47,11 @@ import numpy as np
 import pybullet as p
 import pybullet_data
 
-CONTROL_HZ = 100
+from hapticlog.episode import FPS
+from hapticlog.workspace import DEFAULT_TABLE_HEIGHT, TABLE_CENTRE_XY, TABLE_HALF_EXTENTS
+
+CONTROL_HZ = FPS
 DEFAULT_PHYSICS_HZ = 300
-DEFAULT_TABLE_HEIGHT = 0.20
 SPONGE_SIZE = (0.10, 0.07, 0.04)
 SPONGE_MASS = 0.05
 FLANGE_OFFSET = 0.045  # lbr_iiwa_link_7 frame to flange face, along the link's z axis
@@ -68,8 +70,6 @@ SOLVER_RESIDUAL = 1e-4  # early exit of the solver; same friction accuracy as 1e
 POSITION_GAIN = 0.1  # PyBullet POSITION_CONTROL positionGain (its default; 0.3-1 fights friction rows)
 IK_ITERATIONS = 5
 IK_CACHE_SIZE = 200_000
-TABLE_HALF_EXTENTS = (0.30, 0.40)
-TABLE_CENTRE_XY = (0.60, 0.0)
 
 N_ARM_JOINTS = 7
 FT_JOINT = 7  # index of the `ft_sensor` joint (= sponge link index)
