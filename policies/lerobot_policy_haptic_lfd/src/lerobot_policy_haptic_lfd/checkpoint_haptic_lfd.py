@@ -30,14 +30,15 @@ from typing import Any
 import numpy as np
 
 from .configuration_haptic_lfd import ACTION_KEY, FORCE_KEY, HapticLfdConfig, HapticLfdError
-from .processor_haptic_lfd import MIN_STAT_SPAN, make_haptic_lfd_pre_post_processors
+from .processor_haptic_lfd import MIN_STAT_SPAN, RENAME_STEP, make_haptic_lfd_pre_post_processors
 
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"  # lerobot.utils.constants.SAFETENSORS_SINGLE_FILE
 PROCESSOR_FILES = ("policy_preprocessor.json", "policy_postprocessor.json")
 # The only processor steps a haptic_lfd checkpoint may name (registry names; never a `class`).
+# LeRobot's rename step is data only (a str -> str map) and must equal the factory's: empty.
 ALLOWED_STEPS = frozenset(
-    {"haptic_lfd_exploration_filter", "haptic_lfd_minmax", "haptic_lfd_motion_unscale", "device_processor"}
+    {"haptic_lfd_exploration_filter", "haptic_lfd_minmax", "haptic_lfd_motion_unscale", "device_processor", RENAME_STEP}
 )
 _STAT_KEYS = ("force_min", "force_max", "action_min", "action_max")
 # Fields a checkpoint written before they existed lacks; their defaults apply.
@@ -267,6 +268,10 @@ def load_processors(path: str | Path, config: HapticLfdConfig):
         _check_steps_allowed(raw, file)
         want = pipeline.get_config()
         diff = _first_difference(raw, want, name)
+        # A checkpoint saved before the rename step was added holds the same steps without it.
+        legacy = {**want, "steps": [s for s in want["steps"] if s.get("registry_name") != RENAME_STEP]}
+        if diff and legacy != want and _first_difference(raw, legacy, name) is None:
+            diff = None
         if diff:
             raise HapticLfdError(f"checkpoint {path}: {diff}")
         state = {}

@@ -1,7 +1,8 @@
 """Pre/post-processing of the `haptic_lfd` policy, as LeRobot processor steps.
 
 Pre-processor: check the exploration -> Butterworth filter on the wrench (zero-phase) -> min-max
-scale wrench (and, when training, the motion) to [0, 0.9] with the training statistics -> device.
+scale wrench (and, when training, the motion) to [0, 0.9] with the training statistics -> device
+-> LeRobot's rename step (empty map; see RENAME_STEP).
 Post-processor: map the generated motion from [0, 0.9] back to metres -> cpu.
 
 The statistics live in the min-max step's state (saved as safetensors next to the pipeline JSON),
@@ -25,6 +26,7 @@ from lerobot.processor import (
     PolicyProcessorPipeline,
     ProcessorStep,
     ProcessorStepRegistry,
+    RenameObservationsProcessorStep,
     TransitionKey,
 )
 from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
@@ -197,7 +199,13 @@ class HapticExplorationFilterStep(ProcessorStep):
         new = transition.copy()
         obs = new.get(TransitionKey.OBSERVATION)
         if not isinstance(obs, dict) or FORCE_KEY not in obs:
-            raise HapticLfdError(f"the haptic_lfd policy needs {FORCE_KEY!r} (the exploration wrench)")
+            got = f"only {', '.join(sorted(obs))}" if isinstance(obs, dict) and obs else "no observation feature"
+            raise HapticLfdError(
+                f"the haptic_lfd policy needs {FORCE_KEY!r}, the 400-frame exploration wrench, and got {got}: "
+                "LeRobot 0.6.1's lerobot-rollout hands a policy only a robot's .pos/.vel features, one frame "
+                "at a time; run it on the arm with `lerobot-record --teleop.type=hapticlog_policy "
+                "--teleop.policy=POL` or `hapticlog replay --policy POL`"
+            )
         obs = dict(obs)
         raw = obs[FORCE_KEY]
         device = raw.device if isinstance(raw, torch.Tensor) else torch.device("cpu")
@@ -330,6 +338,14 @@ class HapticMotionUnscaleStep(_MinMaxState, ProcessorStep):
 # ------------------------------------------------------------------------------------------------
 # Factory (resolved by lerobot.policies.factory by naming convention)
 # ------------------------------------------------------------------------------------------------
+# LeRobot's loaders override this step by name when they load a checkpoint's pre-processor
+# (lerobot/rollout/context.py, lerobot-train --policy.path), and refuse a pipeline without it
+# (KeyError). haptic_lfd reads only observation.force, so the map stays empty: the step is last, so
+# the earlier steps keep their indices and with them their state file names
+# (policy_preprocessor_step_1_haptic_lfd_minmax.safetensors) in every checkpoint, old or new.
+RENAME_STEP = "rename_observations_processor"
+
+
 class _MinMaxArgs(TypedDict):
     """The configuration the two min-max steps are made with (the fields of _MinMaxState but eps)."""
 
@@ -373,7 +389,12 @@ def make_haptic_lfd_pre_post_processors(
         "stats": dataset_stats,
     }
     pre = PolicyProcessorPipeline[dict[str, Any], dict[str, Any]](
-        steps=[filt, HapticMinMaxScaleStep(**common), DeviceProcessorStep(device=config.device)],
+        steps=[
+            filt,
+            HapticMinMaxScaleStep(**common),
+            DeviceProcessorStep(device=config.device),
+            RenameObservationsProcessorStep(rename_map={}),
+        ],
         name=POLICY_PREPROCESSOR_DEFAULT_NAME,
     )
     post = PolicyProcessorPipeline[PolicyAction, PolicyAction](
