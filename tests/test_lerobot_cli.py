@@ -262,19 +262,29 @@ def test_lerobot_train_trains_step_2_as_hapticlog_train_lfd_does(step2_inputs):
 
 
 @pytest.mark.slow
-def test_lerobot_train_refuses_what_only_hapticlog_train_does(step2_inputs, lerobot_demo):
+def test_lerobot_train_trains_on_a_lerobot_record_recording(step2_inputs, lerobot_demo):
+    from lerobot.datasets import LeRobotDataset
+
+    from hapticlog.episode import DEMO_FRAMES
+    from hapticlog.train.checkpoints import load_checkpoint
+
     tmp, encoder, demos = step2_inputs
     proc = _lerobot_train(tmp, f"--dataset.root={demos}", "--steps=1", f"--output_dir={tmp / 'no_enc'}")
     assert proc.returncode != 0 and "pass --policy.pretrained_encoder=DIR" in proc.stderr
-    # a lerobot-record episode runs past 2400 frames: only hapticlog train lfd reads its first 2400
+    # the demonstrator ends lerobot-record's episode after frame 2399, whatever --dataset.episode_time_s
+    assert list(LeRobotDataset("local/demos", root=lerobot_demo).meta.episodes["length"]) == [DEMO_FRAMES]
+    out = tmp / "from_lerobot_record"
     proc = _lerobot_train(
         tmp,
         f"--policy.pretrained_encoder={encoder}",
         f"--dataset.root={lerobot_demo}",
-        "--steps=1",
-        f"--output_dir={tmp / 'long'}",
+        "--batch_size=1",
+        "--steps=2",
+        "--save_freq=2",
+        f"--output_dir={out}",
     )
-    assert proc.returncode != 0 and "train on it with `hapticlog train lfd`" in proc.stderr
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert load_checkpoint(out / "checkpoints/last/pretrained_model")[0].config.stage == "lfd"
 
 
 class _LocalHub:
@@ -400,6 +410,7 @@ def test_lerobot_record_runs_the_policy_as_hapticlog_replay_does(step2_inputs):
     finally:
         arm.disconnect()
     assert len(want) == DEMO_FRAMES
+    assert len(got) == DEMO_FRAMES + 1  # the policy ends the episode after its last check and retreat
     # the same run, one frame later (LeRobot stores the observation before each frame's action)
     np.testing.assert_array_equal(got.state[1:DEMO_FRAMES], want.state[: DEMO_FRAMES - 1])
     np.testing.assert_array_equal(got.force[1:DEMO_FRAMES], want.force[: DEMO_FRAMES - 1])

@@ -5,7 +5,7 @@ demonstration episode exactly as `hapticlog record demo` does:
     (not recorded)   the lift clear of the table, as explore() does after frame 399
     frames 400-2399  the simulated demonstrator's 20 s wipe (hapticlog.record.demonstrator), the person
                      moving the compliant arm; its hand position is the action
-    after 2399       the hand holds still (an episode longer than 24 s records only that)
+    then             the episode ends: frame 2399 is the last one recorded (episode_end)
 
 Each get_action() is one 10 ms frame. The hand feels the arm it holds: the demonstrator reads
 the wrench of the one simulated arm connected in this process (hapticlog.robots.connected_arm),
@@ -35,6 +35,8 @@ from hapticlog.record.exploration import advance_exploration, lift_targets
 from hapticlog.robots.pybullet_iiwa import connected_arm
 from hapticlog.robots.sim.arm import NeedsNoCalibration
 
+from .episode_end import end_episode
+
 
 @TeleoperatorConfig.register_subclass("hapticlog_demonstrator")
 @dataclasses.dataclass(kw_only=True)
@@ -47,7 +49,10 @@ class HapticlogDemonstratorConfig(TeleoperatorConfig, DemonstratorConfig):
 class ExploringOperator(NeedsNoCalibration, Teleoperator):
     """The episode protocol both hapticlog operators share: take the one connected arm (started at
     contact), command the exploration (frames 0-399), lift clear (not recorded), then whatever
-    `_start_wipe` / `_wipe_target(i)` say for frames 400-2399, then hold still."""
+    `_start_wipe` / `_wipe_target(i)` say for frames 400-2399, then hold still. lerobot-record's
+    episode ends after frame `last_frame` (episode_end); if its timer ends it first, it is shorter."""
+
+    last_frame = DEMO_FRAMES - 1
 
     def __init__(self, config):
         super().__init__(config)
@@ -132,6 +137,8 @@ class ExploringOperator(NeedsNoCalibration, Teleoperator):
             self._target = np.asarray(self._wipe_target(i - EXPLORATION_FRAMES), dtype=float)
         elif i == DEMO_FRAMES:
             self._after_wipe()
+        if i == self.last_frame:
+            end_episode()
         return dict(zip(POSITION_NAMES, self._target.tolist(), strict=True))
 
 

@@ -9,6 +9,9 @@ hapticlog's safety plan (hapticlog.replay.plan_motion: motion and approach check
 limits before anything moves) and the approach; frames 400-2399 play the motion open loop, each
 measurement checked by hapticlog's ForceMonitor; a force stop holds and lifts (hapticlog.replay.safety)
 and the arm then stays there. After a complete wipe the arm retreats upwards, as hapticlog replay's.
+Frame 2400 is the last one recorded: its observation is the one measured after the wipe's last
+action (LeRobot stores each frame's observation before its action), checked by the force monitor
+before the retreat, so the episode has 2401 frames (episode_end).
 
 Why not lerobot-rollout: in 0.6.1 it hands the policy only a robot's `.pos`/`.vel` features
 (rollout/context.py), one frame at a time, so no wrench reaches a haptic_lfd policy.
@@ -21,7 +24,7 @@ import dataclasses
 import numpy as np
 from lerobot.teleoperators.config import TeleoperatorConfig
 
-from hapticlog.episode import EXPLORATION_FRAMES, WRENCH_NAMES
+from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, WRENCH_NAMES
 from hapticlog.errors import HapticlogError
 
 from .demonstrator import ExploringOperator
@@ -36,6 +39,7 @@ class HapticlogPolicyConfig(TeleoperatorConfig):
 class HapticlogPolicy(ExploringOperator):
     config_class = HapticlogPolicyConfig
     name = "hapticlog_policy"
+    last_frame = DEMO_FRAMES  # the measurement after the wipe's last action, then the retreat
 
     def __init__(self, config: HapticlogPolicyConfig):
         if not config.policy:

@@ -71,7 +71,8 @@ def prepare_for_lerobot_train(policy, ds_meta) -> None:
         raise HapticLfdError(
             f"episode {bad[0]} of the dataset has {lengths[bad[0]]} frames; lerobot-train can draw each sample "
             f"from an episode's first frame only when every episode has exactly {need} (drop_n_last_frames="
-            f"{need - 1}): train on it with `hapticlog train lfd`, which reads the first {need} frames of each"
+            f"{need - 1}), as `lerobot-record --teleop.type=hapticlog_demonstrator` and `hapticlog record demo` "
+            f"record them: train on it with `hapticlog train lfd`, which reads the first {need} frames of each"
         )
     encoder, _ = _encoder(str(Path(c.pretrained_encoder)))
     for name in _ENCODER_FIELDS:
