@@ -33,6 +33,7 @@ import dataclasses
 import math
 
 import numpy as np
+from scipy import signal
 
 from hapticlog.sponges import Sponge
 
@@ -92,39 +93,62 @@ class ContactModel:
         self._a = math.exp(-dt / sponge.tau)
         self._b = (1.0 - sponge.g) * (1.0 - self._a) * sponge.tau / dt
         self._scale = sponge.f_ref / (sponge.g * n_points)
+        self._h_num, self._h_den = np.array([self._b]), np.array([1.0, -self._a])
         self.reset()
 
     def reset(self) -> None:
         self.h = np.zeros(self.n_points)
         self._e = np.zeros(self.n_points)
         self._d = np.zeros(self.n_points)
-        self.shear: np.ndarray = np.zeros(2)
+        self._shear = (0.0, 0.0)
         self.slipping = False
 
+    @property
+    def shear(self) -> np.ndarray:
+        return np.array(self._shear)
+
     def normal_forces(self, depth: np.ndarray) -> np.ndarray:
-        """Per-point normal force for per-point depths (m) at the next sample."""
+        """Per-point normal force for per-point depths (m) at the next sample, shape (n_points,), or
+        at the next k samples at once, shape (k, n_points) (one row per sample, oldest first)."""
         s = self.sponge
         d = np.maximum(depth, 0.0)
-        e = self._scale * (d / s.d_ref) ** s.n
-        self.h = self._a * self.h + self._b * (e - self._e)
-        f = s.g * e + self.h + s.hc_damping * e * (d - self._d) / self.dt
-        self._e, self._d = e, d
-        return np.maximum(f, 0.0)
+        rows = np.atleast_2d(d)
+        e = self._scale * (rows / s.d_ref) ** s.n
+        # h_i = a h_(i-1) + b (E_i - E_(i-1)) over the k samples: lfilter computes each step as
+        # b x_i + a h_(i-1), the same two products and one sum as the recursion (bit for bit).
+        de = np.diff(e, axis=0, prepend=self._e[None])
+        h, _ = signal.lfilter(self._h_num, self._h_den, de, axis=0, zi=(self._a * self.h)[None])
+        dd = np.diff(rows, axis=0, prepend=self._d[None])
+        f = s.g * e + h + s.hc_damping * e * dd / self.dt
+        self.h, self._e, self._d = h[-1], e[-1], rows[-1]
+        return np.maximum(f if d.ndim > 1 else f[0], 0.0)
 
-    def friction(self, normal: float, velocity: np.ndarray) -> np.ndarray:
-        """Tangential force (xy) of the table on the pad for total normal force and tool velocity."""
+    def friction(self, normal, velocity) -> np.ndarray:
+        """Tangential force (xy) of the table on the pad for the total normal force and the tool
+        velocity: one sample (normal a float; shape (2,)) or k consecutive samples at one velocity
+        (normal shape (k,); shape (k, 2))."""
+        vx, vy = float(velocity[0]), float(velocity[1])
+        out = [self._friction_sample(fn, vx, vy) for fn in np.atleast_1d(normal).tolist()]
+        return np.array(out) if np.ndim(normal) else np.array(out[0])
+
+    def _friction_sample(self, normal: float, vx: float, vy: float) -> tuple[float, float]:
+        # Plain floats: numpy's per-call overhead on 2-vectors dominated the whole lab scene.
         s = self.sponge
         if normal <= 0.0:
-            self.shear[:] = 0.0
+            self._shear = (0.0, 0.0)
             self.slipping = False
-            return np.zeros(2)
-        speed = math.hypot(velocity[0], velocity[1])
-        if self.slipping and (speed < STICK_SPEED or velocity @ self.shear <= 0.0):
+            return (0.0, 0.0)
+        sx, sy = self._shear
+        speed = math.hypot(vx, vy)
+        if self.slipping and (speed < STICK_SPEED or vx * sx + vy * sy <= 0.0):
             self.slipping = False
         if not self.slipping:
-            self.shear = self.shear + velocity * self.dt
-            if math.hypot(*self.shear) >= s.delta and speed > 0.0:
+            sx, sy = sx + vx * self.dt, sy + vy * self.dt
+            if math.hypot(sx, sy) >= s.delta and speed > 0.0:
                 self.slipping = True
         if self.slipping:
-            self.shear = s.delta * (s.mu(speed) / s.mu_s) * velocity / speed
-        return -s.mu_s * normal * self.shear / s.delta
+            ratio = s.delta * (s.mu(speed) / s.mu_s)
+            sx, sy = ratio * vx / speed, ratio * vy / speed
+        self._shear = (sx, sy)
+        scale = -s.mu_s * normal
+        return (scale * sx / s.delta, scale * sy / s.delta)

@@ -36,6 +36,7 @@ from hapticlog.workspace import DEFAULT_TABLE_HEIGHT
 SUB = SAMPLE_HZ // FPS  # contact/sensor samples per control period
 FLANGE_HEIGHT = SPONGE_SIZE[2]  # sensor origin above the face centre (face down)
 TARE_FRAMES = 10  # free-air periods averaged by the tare at reset
+_FRACTIONS = np.arange(1, SUB + 1) / SUB  # where in the period each sample is (its end = 1)
 
 
 class LabScene:
@@ -126,27 +127,32 @@ class LabScene:
         start, end = self._tcp, self.arm.tcp_position()
         self._tcp = end
         velocity = (end[:2] - start[:2]) * FPS
-        truth = np.empty((SUB, 6))
-        for i in range(SUB):
-            tcp = start + (end - start) * ((i + 1) / SUB)
-            truth[i] = self._contact_wrench(tcp, velocity)
+        tcp = start + (end - start) * _FRACTIONS[:, None]  # the period's SUB samples, linear in time
+        truth = self._contact_wrenches(tcp, velocity)
         self._truth = truth[-1]
         self._reading = self.sensor.frame(truth)
         return self._reading
 
-    def _contact_wrench(self, tcp: np.ndarray, velocity: np.ndarray) -> np.ndarray:
-        points = tcp + self._offsets
-        fn = self.contact.normal_forces(self.table_z - points[:, 2])
-        total = float(fn.sum())
+    def _contact_wrenches(self, tcp: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """The wrench (k, 6) on the sponge at k consecutive tcp positions (k, 3), all at once."""
+        points = tcp[:, None, :] + self._offsets  # (k, points, 3)
+        fn = self.contact.normal_forces(self.table_z - points[:, :, 2])
+        total = fn.sum(axis=1)
         ft = self.contact.friction(total, velocity)
         origin = tcp + np.array([0.0, 0.0, FLANGE_HEIGHT])
-        r = points - origin
-        # sum over points of r x (0, 0, fn), plus friction at the centre of pressure
-        torque = np.array([(r[:, 1] * fn).sum(), -(r[:, 0] * fn).sum(), 0.0])
-        if total > 0.0:
-            cop = (r * fn[:, None]).sum(axis=0) / total
-            torque += np.cross(cop, (ft[0], ft[1], 0.0))
-        return np.array((ft[0], ft[1], total, *torque))
+        r = points - origin[:, None, :]
+        # sum over points of r x (0, 0, fn), plus friction at the centre of pressure (cop x (ft, 0));
+        # the sums run in the order the one-sample form used (pairwise within a row, running over
+        # points), so the demonstrator, which feels this wrench, moves exactly as it did
+        tx, ty = (r[:, :, 1] * fn).sum(axis=1), -(r[:, :, 0] * fn).sum(axis=1)
+        cop = (r * fn[:, :, None]).sum(axis=1) / np.where(total > 0.0, total, 1.0)[:, None]  # no contact: 0
+        out = np.empty((len(tcp), 6))
+        out[:, :2] = ft
+        out[:, 2] = total
+        out[:, 3] = tx - cop[:, 2] * ft[:, 1]
+        out[:, 4] = ty + cop[:, 2] * ft[:, 0]
+        out[:, 5] = cop[:, 0] * ft[:, 1] - cop[:, 1] * ft[:, 0]
+        return out
 
     def tcp_position(self) -> np.ndarray:
         return self.arm.tcp_position()

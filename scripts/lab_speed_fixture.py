@@ -1,0 +1,76 @@
+"""The lab scene's frozen readings: tests/test_lab_speed.py checks the fast scene against them.
+
+    .venv/bin/python scripts/lab_speed_fixture.py [OUT.npz]
+
+Made once from the lab scene as it was before the speed-up (commit 6b15c7e), and never again:
+the file is the reference, so re-running this on the current code would only compare the code
+with itself. Each scenario (grid sponge, sensor level; bench variability on) records the wrench
+readings of explore, the demonstrator's 2000-frame wipe, a second explore of the same trial, and
+the 2000-frame playback of the demonstrated motion.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+FIXTURE = Path(__file__).resolve().parents[1] / "tests" / "data" / "lab_readings.npz"
+# (grid sponge, sensor level, robot seed): soft/smooth, middle, stiff/rough; every sensor level
+WRENCH = ("fx", "fy", "fz", "tx", "ty", "tz")
+SCENARIOS = (("k1-f1", "none", 5), ("k2-f2", "lab_grade", 3), ("k4-f3", "low_cost", 7))
+
+
+def run_scenario(sponge: str, sensor: str, seed: int) -> dict[str, np.ndarray]:
+    """The four wrench streams (n, 6) of one scenario, keyed by phase: every measurement returned."""
+    from hapticlog.record.demonstrator import demonstrate
+    from hapticlog.record.exploration import explore
+    from hapticlog.record.lab_demonstrator import lab_demonstrator_config
+    from hapticlog.replay.player import default_limits, replay_motion
+    from hapticlog.robots import LabIiwa, LabIiwaConfig
+    from hapticlog.sponges import GRID
+
+    log: list[list[float]] = []
+
+    class Logged(LabIiwa):
+        def _measure(self) -> dict[str, float]:
+            obs = super()._measure()
+            log.append([obs[k] for k in WRENCH])
+            return obs
+
+    def phase(run) -> tuple[np.ndarray, object]:
+        log.clear()
+        result = run()
+        return np.array(log, dtype=np.float64), result
+
+    robot = Logged(LabIiwaConfig(seed=seed, sensor=sensor))
+    robot.connect()
+    try:
+        robot.set_sponge(GRID[sponge])
+        robot.set_trial(0)
+        out = {"explore": phase(lambda: explore(robot))[0]}
+        out["demo"], demo = phase(lambda: demonstrate(robot, lab_demonstrator_config(seed=1)))
+        robot.set_trial(0)
+        out["explore2"] = phase(lambda: explore(robot))[0]
+        limits = default_limits(robot, max_force=400, max_normal_force=400, below=0.08, max_acceleration=12)
+        out["replay"] = phase(lambda: replay_motion(robot, demo.state, limits))[0]  # type: ignore[attr-defined]
+    finally:
+        robot.disconnect()
+    return out
+
+
+def main(argv: list[str]) -> None:
+    path = Path(argv[0]) if argv else FIXTURE
+    arrays = {}
+    for sponge, sensor, seed in SCENARIOS:
+        for phase, force in run_scenario(sponge, sensor, seed).items():
+            arrays[f"{sponge}/{sensor}/{seed}/{phase}"] = force
+            print(f"{sponge} {sensor} {phase}: {force.shape}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **arrays)
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
