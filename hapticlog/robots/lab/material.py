@@ -112,14 +112,12 @@ class ContactModel:
         at the next k samples at once, shape (k, n_points) (one row per sample, oldest first)."""
         s = self.sponge
         d = np.maximum(depth, 0.0)
-        rows = np.atleast_2d(d)
+        rows = d if d.ndim > 1 else d[None]
         e = self._scale * (rows / s.d_ref) ** s.n
         # h_i = a h_(i-1) + b (E_i - E_(i-1)) over the k samples: lfilter computes each step as
         # b x_i + a h_(i-1), the same two products and one sum as the recursion (bit for bit).
-        de = np.diff(e, axis=0, prepend=self._e[None])
-        h, _ = signal.lfilter(self._h_num, self._h_den, de, axis=0, zi=(self._a * self.h)[None])
-        dd = np.diff(rows, axis=0, prepend=self._d[None])
-        f = s.g * e + h + s.hc_damping * e * dd / self.dt
+        h = signal.lfilter(self._h_num, self._h_den, _steps(self._e, e), axis=0, zi=self._a * self.h[None])[0]
+        f = s.g * e + h + s.hc_damping * e * _steps(self._d, rows) / self.dt
         self.h, self._e, self._d = h[-1], e[-1], rows[-1]
         return np.maximum(f if d.ndim > 1 else f[0], 0.0)
 
@@ -152,3 +150,8 @@ class ContactModel:
         self._shear = (sx, sy)
         scale = -s.mu_s * normal
         return (scale * sx / s.delta, scale * sy / s.delta)
+
+
+def _steps(previous: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """rows[i] - rows[i - 1], with `previous` before rows[0]."""
+    return rows - np.concatenate((previous[None], rows[:-1]))

@@ -37,6 +37,7 @@ SUB = SAMPLE_HZ // FPS  # contact/sensor samples per control period
 FLANGE_HEIGHT = SPONGE_SIZE[2]  # sensor origin above the face centre (face down)
 TARE_FRAMES = 10  # free-air periods averaged by the tare at reset
 _FRACTIONS = np.arange(1, SUB + 1) / SUB  # where in the period each sample is (its end = 1)
+_FLANGE = np.array([0.0, 0.0, FLANGE_HEIGHT])  # sensor origin from the tcp
 
 
 class LabScene:
@@ -106,6 +107,7 @@ class LabScene:
         )
         self.material = LabSponge.from_sponge(key, self.trial.friction_scale)
         self._offsets = bench.face_offsets(self.trial)
+        self._table_z = self.table_z
         self.contact = ContactModel(self.material, len(self._offsets), 1.0 / SAMPLE_HZ)
         self.sensor.start_episode(np.random.default_rng(sensor_seq))
         self._tcp = self.arm.tcp_position()
@@ -136,22 +138,21 @@ class LabScene:
     def _contact_wrenches(self, tcp: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """The wrench (k, 6) on the sponge at k consecutive tcp positions (k, 3), all at once."""
         points = tcp[:, None, :] + self._offsets  # (k, points, 3)
-        fn = self.contact.normal_forces(self.table_z - points[:, :, 2])
+        fn = self.contact.normal_forces(self._table_z - points[:, :, 2])
         total = fn.sum(axis=1)
         ft = self.contact.friction(total, velocity)
-        origin = tcp + np.array([0.0, 0.0, FLANGE_HEIGHT])
-        r = points - origin[:, None, :]
+        moments = (points - (tcp + _FLANGE)[:, None, :]) * fn[:, :, None]  # r fn per point, r from the flange
         # sum over points of r x (0, 0, fn), plus friction at the centre of pressure (cop x (ft, 0));
         # the sums run in the order the one-sample form used (pairwise within a row, running over
         # points), so the demonstrator, which feels this wrench, moves exactly as it did
-        tx, ty = (r[:, :, 1] * fn).sum(axis=1), -(r[:, :, 0] * fn).sum(axis=1)
-        cop = (r * fn[:, :, None]).sum(axis=1) / np.where(total > 0.0, total, 1.0)[:, None]  # no contact: 0
+        cop = moments.sum(axis=1) / np.where(total > 0.0, total, 1.0)[:, None]  # no contact: 0
+        fx, fy = ft[:, 0], ft[:, 1]
         out = np.empty((len(tcp), 6))
         out[:, :2] = ft
         out[:, 2] = total
-        out[:, 3] = tx - cop[:, 2] * ft[:, 1]
-        out[:, 4] = ty + cop[:, 2] * ft[:, 0]
-        out[:, 5] = cop[:, 0] * ft[:, 1] - cop[:, 1] * ft[:, 0]
+        out[:, 3] = moments[:, :, 1].sum(axis=1) - cop[:, 2] * fy
+        out[:, 4] = cop[:, 2] * fx - moments[:, :, 0].sum(axis=1)
+        out[:, 5] = cop[:, 0] * fy - cop[:, 1] * fx
         return out
 
     def tcp_position(self) -> np.ndarray:

@@ -23,6 +23,7 @@ import dataclasses
 
 import numpy as np
 from scipy import signal
+from scipy.signal._sosfilt import _sosfilt  # what signal.sosfilt runs (scipy pinned by uv.lock)
 
 from hapticlog.episode import FPS
 from hapticlog.errors import HapticlogError
@@ -121,12 +122,15 @@ class FTSensor:
         coupling, bias, drift, white noise, quantisation. Advances the clock."""
         truth = np.atleast_2d(truth)
         n = len(truth)
-        idx = np.arange(self._k, self._k + n)
+        ends = np.arange(self._k + 1, self._k + n + 1)  # each sample's end, in SAMPLE_HZ ticks
         self._k += n
-        keep = (idx + 1) % self._stride == 0  # the sensor samples at the end of each of its periods
-        t = (idx[keep] + 1) / SAMPLE_HZ
-        y = truth[keep] @ self.coupling.T + self.bias + np.outer(t, self.drift)
-        y = y + self._rng.normal(0.0, 1.0, size=y.shape) * self._sigma
+        if self._stride > 1:
+            keep = ends % self._stride == 0  # the sensor samples at the end of each of its periods
+            ends, truth = ends[keep], truth[keep]
+        t = ends / SAMPLE_HZ
+        y = truth @ self.coupling.T + self.bias + t[:, None] * self.drift
+        # standard_normal draws what normal(0, 1) does from the same stream, minus its broadcasting
+        y = y + self._rng.standard_normal(size=y.shape) * self._sigma
         return self._q * np.round(y / self._q)
 
     def frame(self, truth: np.ndarray) -> np.ndarray:
@@ -136,9 +140,12 @@ class FTSensor:
         if self._sos is None:
             return y[-1]
         if self._zi is None:  # start at rest on the first sample, not from zero (no start-up transient)
-            self._zi = signal.sosfilt_zi(self._sos)[:, :, None] * y[0]
-        out, self._zi = signal.sosfilt(self._sos, y, axis=0, zi=self._zi)
-        return out[-1]
+            self._zi = signal.sosfilt_zi(self._sos)[None] * y[0][:, None, None]  # (axes, sections, 2)
+        # sosfilt's own kernel, in place on (axes, samples) with the carried state: the public
+        # wrapper's checks and axis moves cost ~10x the filtering of one period's 10 samples.
+        x = np.ascontiguousarray(y.T)
+        _sosfilt(self._sos, x, self._zi)
+        return x[:, -1]
 
     def output_noise_std(self) -> np.ndarray:
         """Std of the 100 Hz reading's white-noise part: sigma * sqrt(sum h^2) over the filter's
