@@ -17,6 +17,7 @@ import sys
 import time
 import types
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 
@@ -24,7 +25,7 @@ from hapticlog.record.demonstrator import demonstrate
 from hapticlog.record.exploration import explore
 from hapticlog.record.lab_demonstrator import lab_demonstrator_config
 from hapticlog.replay.player import default_limits, replay_motion
-from hapticlog.robots import LabIiwa, LabIiwaConfig
+from hapticlog.robots import LabIiwa, LabIiwaConfig, lab_iiwa
 from hapticlog.sponges import GRID
 
 REFERENCE = "6b15c7e"  # the commit before the lab speed-up
@@ -59,18 +60,9 @@ class ReferenceLabIiwa(LabIiwa):
     """The lab arm driving the reference LabScene."""
 
     def _make_scene(self):
-        c = self.config
-        scene_cls = sys.modules["_reference.hapticlog.robots.lab.scene"].LabScene
-        return scene_cls(
-            seed=c.seed,
-            sensor=c.sensor,
-            contact_variability=c.contact_variability,
-            friction_variation=c.friction_variation,
-            table_height=c.table_height,
-            stiffness=c.stiffness,
-            lateral_friction=c.lateral_friction,
-            spinning_friction=c.spinning_friction,
-        )
+        reference = sys.modules["_reference.hapticlog.robots.lab.scene"].LabScene
+        with mock.patch.object(lab_iiwa, "LabScene", reference):
+            return super()._make_scene()
 
     def _scene(self):
         return LabIiwa.__mro__[2]._scene(self)  # PyBulletIiwa's: the reference scene is not a LabScene

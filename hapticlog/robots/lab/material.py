@@ -33,7 +33,7 @@ import dataclasses
 import math
 
 import numpy as np
-from scipy import signal
+from scipy.signal._sigtools import _linear_filter  # what signal.lfilter runs (scipy pinned by uv.lock)
 
 from hapticlog.sponges import Sponge
 
@@ -114,9 +114,10 @@ class ContactModel:
         d = np.maximum(depth, 0.0)
         rows = d if d.ndim > 1 else d[None]
         e = self._scale * (rows / s.d_ref) ** s.n
-        # h_i = a h_(i-1) + b (E_i - E_(i-1)) over the k samples: lfilter computes each step as
-        # b x_i + a h_(i-1), the same two products and one sum as the recursion (bit for bit).
-        h = signal.lfilter(self._h_num, self._h_den, _steps(self._e, e), axis=0, zi=self._a * self.h[None])[0]
+        # h_i = a h_(i-1) + b (E_i - E_(i-1)) over the k samples: lfilter's kernel computes each step
+        # as b x_i + a h_(i-1), the same two products and one sum as the recursion (bit for bit);
+        # called directly, as the public wrapper's array-API dispatch costs more than the filtering.
+        h = _linear_filter(self._h_num, self._h_den, _steps(self._e, e), 0, self._a * self.h[None])[0]
         f = s.g * e + h + s.hc_damping * e * _steps(self._d, rows) / self.dt
         self.h, self._e, self._d = h[-1], e[-1], rows[-1]
         return np.maximum(f if d.ndim > 1 else f[0], 0.0)
@@ -125,31 +126,30 @@ class ContactModel:
         """Tangential force (xy) of the table on the pad for the total normal force and the tool
         velocity: one sample (normal a float; shape (2,)) or k consecutive samples at one velocity
         (normal shape (k,); shape (k, 2))."""
-        vx, vy = float(velocity[0]), float(velocity[1])
-        out = [self._friction_sample(fn, vx, vy) for fn in np.atleast_1d(normal).tolist()]
-        return np.array(out) if np.ndim(normal) else np.array(out[0])
-
-    def _friction_sample(self, normal: float, vx: float, vy: float) -> tuple[float, float]:
         # Plain floats: numpy's per-call overhead on 2-vectors dominated the whole lab scene.
         s = self.sponge
-        if normal <= 0.0:
-            self._shear = (0.0, 0.0)
-            self.slipping = False
-            return (0.0, 0.0)
-        sx, sy = self._shear
+        vx, vy = float(velocity[0]), float(velocity[1])
         speed = math.hypot(vx, vy)
-        if self.slipping and (speed < STICK_SPEED or vx * sx + vy * sy <= 0.0):
-            self.slipping = False
-        if not self.slipping:
-            sx, sy = sx + vx * self.dt, sy + vy * self.dt
-            if math.hypot(sx, sy) >= s.delta and speed > 0.0:
-                self.slipping = True
-        if self.slipping:
-            ratio = s.delta * (s.mu(speed) / s.mu_s)
-            sx, sy = ratio * vx / speed, ratio * vy / speed
-        self._shear = (sx, sy)
-        scale = -s.mu_s * normal
-        return (scale * sx / s.delta, scale * sy / s.delta)
+        sx, sy = self._shear
+        slipping = self.slipping
+        out = []
+        for fn in np.atleast_1d(normal).tolist():
+            if fn <= 0.0:
+                sx, sy, slipping = 0.0, 0.0, False
+                out.append((0.0, 0.0))
+                continue
+            if slipping and (speed < STICK_SPEED or vx * sx + vy * sy <= 0.0):
+                slipping = False
+            if not slipping:
+                sx, sy = sx + vx * self.dt, sy + vy * self.dt
+                slipping = math.hypot(sx, sy) >= s.delta and speed > 0.0
+            if slipping:
+                ratio = s.delta * (s.mu(speed) / s.mu_s)
+                sx, sy = ratio * vx / speed, ratio * vy / speed
+            scale = -s.mu_s * fn
+            out.append((scale * sx / s.delta, scale * sy / s.delta))
+        self._shear, self.slipping = (sx, sy), slipping
+        return np.array(out) if np.ndim(normal) else np.array(out[0])
 
 
 def _steps(previous: np.ndarray, rows: np.ndarray) -> np.ndarray:

@@ -36,7 +36,7 @@ from hapticlog.workspace import DEFAULT_TABLE_HEIGHT
 SUB = SAMPLE_HZ // FPS  # contact/sensor samples per control period
 FLANGE_HEIGHT = SPONGE_SIZE[2]  # sensor origin above the face centre (face down)
 TARE_FRAMES = 10  # free-air periods averaged by the tare at reset
-_FRACTIONS = np.arange(1, SUB + 1) / SUB  # where in the period each sample is (its end = 1)
+_FRACTIONS = (np.arange(1, SUB + 1) / SUB)[:, None]  # where in the period each sample is (end = 1)
 _FLANGE = np.array([0.0, 0.0, FLANGE_HEIGHT])  # sensor origin from the tcp
 
 
@@ -107,6 +107,7 @@ class LabScene:
         )
         self.material = LabSponge.from_sponge(key, self.trial.friction_scale)
         self._offsets = bench.face_offsets(self.trial)
+        self._offsets_t = np.ascontiguousarray(self._offsets.T)
         self._table_z = self.table_z
         self.contact = ContactModel(self.material, len(self._offsets), 1.0 / SAMPLE_HZ)
         self.sensor.start_episode(np.random.default_rng(sensor_seq))
@@ -129,7 +130,7 @@ class LabScene:
         start, end = self._tcp, self.arm.tcp_position()
         self._tcp = end
         velocity = (end[:2] - start[:2]) * FPS
-        tcp = start + (end - start) * _FRACTIONS[:, None]  # the period's SUB samples, linear in time
+        tcp = start + (end - start) * _FRACTIONS  # the period's SUB samples, linear in time
         truth = self._contact_wrenches(tcp, velocity)
         self._truth = truth[-1]
         self._reading = self.sensor.frame(truth)
@@ -137,26 +138,28 @@ class LabScene:
 
     def _contact_wrenches(self, tcp: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """The wrench (k, 6) on the sponge at k consecutive tcp positions (k, 3), all at once."""
-        points = tcp[:, None, :] + self._offsets  # (k, points, 3)
-        fn = self.contact.normal_forces(self._table_z - points[:, :, 2])
+        # Axis-first layout (xyz, k, points): numpy's loops run over the points, not over 3 axes.
+        points = tcp.T[:, :, None] + self._offsets_t[:, None, :]
+        fn = self.contact.normal_forces(self._table_z - points[2])
         total = fn.sum(axis=1)
         ft = self.contact.friction(total, velocity)
-        moments = (points - (tcp + _FLANGE)[:, None, :]) * fn[:, :, None]  # r fn per point, r from the flange
-        # sum over points of r x (0, 0, fn), plus friction at the centre of pressure (cop x (ft, 0));
-        # the sums run in the order the one-sample form used (pairwise within a row, running over
-        # points), so the demonstrator, which feels this wrench, moves exactly as it did
-        cop = moments.sum(axis=1) / np.where(total > 0.0, total, 1.0)[:, None]  # no contact: 0
+        moments = (points - (tcp + _FLANGE).T[:, :, None]) * fn  # r fn per point, r from the flange
+        # sum over points of r x (0, 0, fn), plus friction at the centre of pressure (cop x (ft, 0)).
+        # The sums add in the one-sample form's order (the torques pairwise, numpy's 1-D sum; the
+        # centre of pressure point after point, as its axis-0 sum did, hence cumsum), so the
+        # demonstrator, which feels this wrench, moves exactly as it did.
+        cop = np.cumsum(moments, axis=2)[:, :, -1] / np.where(total > 0.0, total, 1.0)  # no contact: 0
         fx, fy = ft[:, 0], ft[:, 1]
         out = np.empty((len(tcp), 6))
         out[:, :2] = ft
         out[:, 2] = total
-        out[:, 3] = moments[:, :, 1].sum(axis=1) - cop[:, 2] * fy
-        out[:, 4] = cop[:, 2] * fx - moments[:, :, 0].sum(axis=1)
-        out[:, 5] = cop[:, 0] * fy - cop[:, 1] * fx
+        out[:, 3] = moments[1].sum(axis=1) - cop[2] * fy
+        out[:, 4] = cop[2] * fx - moments[0].sum(axis=1)
+        out[:, 5] = cop[0] * fy - cop[1] * fx
         return out
 
     def tcp_position(self) -> np.ndarray:
-        return self.arm.tcp_position()
+        return self._tcp.copy()  # = self.arm.tcp_position(): only _advance and reset move the arm
 
     def wrench(self) -> np.ndarray:
         """The tared sensor reading at the end of the last control period."""
