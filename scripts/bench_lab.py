@@ -1,6 +1,7 @@
 """Time the lab arm (robot type lab_iiwa): explore + a 2000-frame playback of the demonstrated motion,
 the reference implementation (the lab/sim scene modules as of REFERENCE, read from git) beside the
-current one, in this one process.
+current one, in this one process; and the scene's step alone (the lab simulation of one 100 Hz
+control frame: arm, contact, sensor), without the explore / player loops around it.
 
     .venv/bin/python scripts/bench_lab.py [ROUNDS] [--sensor=lab_grade] [--profile]
 
@@ -68,6 +69,20 @@ class ReferenceLabIiwa(LabIiwa):
         return LabIiwa.__mro__[2]._scene(self)  # PyBulletIiwa's: the reference scene is not a LabScene
 
 
+class StepClock:
+    """Wraps a scene's step (one 100 Hz control frame of the simulation) and adds up its CPU time."""
+
+    def __init__(self, scene) -> None:
+        self.step, self.seconds, self.frames = scene.step, 0.0, 0
+        scene.step = self
+
+    def __call__(self, target) -> None:
+        t = time.process_time()
+        self.step(target)
+        self.seconds += time.process_time() - t
+        self.frames += 1
+
+
 def run(robot, motion, trial: int) -> tuple[float, int, np.ndarray]:
     limits = default_limits(robot, max_force=400, max_normal_force=400, below=0.08, max_acceleration=12)
     cpu = time.process_time()
@@ -95,6 +110,7 @@ def main(argv: list[str]) -> None:
     motion = demonstrate(new, lab_demonstrator_config(seed=1)).state
     for robot in robots.values():  # warm-up: first-touch allocations, the IK memo of both paths
         run(robot, motion, 0)
+    clocks = {name: StepClock(robot.scene) for name, robot in robots.items()}
     prof = None
     if "--profile" in argv:
         import cProfile
@@ -118,10 +134,15 @@ def main(argv: list[str]) -> None:
     for name in robots:
         print(
             f"  {name:9s}: {cpu[name] / rounds:6.3f} s CPU per explore + playback, "
-            f"{1e3 * cpu[name] / frames[name]:.3f} ms per control frame"
+            f"{1e3 * cpu[name] / frames[name]:.3f} ms per control frame; the scene's step alone "
+            f"{1e3 * clocks[name].seconds / clocks[name].frames:.3f} ms per control frame"
         )
-    print(f"  ratio reference / current: {cpu['reference'] / cpu['current']:.2f}")
-    print(f"  max |reading difference|: {err:.3g} (recorded float32 episodes)")
+    print(f"  ratio reference / current, explore + playback: {cpu['reference'] / cpu['current']:.2f}")
+    step = {name: clock.seconds / clock.frames for name, clock in clocks.items()}
+    print(f"  ratio reference / current, the scene's step: {step['reference'] / step['current']:.2f}")
+    print(
+        f"  max |reading difference|: {err:.3g} (the episodes' float32 readings; tests/test_lab_speed.py checks float64)"
+    )
     if prof is not None:
         import pstats
 
