@@ -98,8 +98,7 @@ class ContactModel:
 
     def reset(self) -> None:
         self.h = np.zeros(self.n_points)
-        self._e = np.zeros(self.n_points)
-        self._d = np.zeros(self.n_points)
+        self._d = np.zeros(self.n_points)  # the last sample's depths (its E is a function of them)
         self._shear = (0.0, 0.0)
         self.slipping = False
 
@@ -112,14 +111,16 @@ class ContactModel:
         at the next k samples at once, shape (k, n_points) (one row per sample, oldest first)."""
         s = self.sponge
         d = np.maximum(depth, 0.0)
-        rows = d if d.ndim > 1 else d[None]
-        e = self._scale * (rows / s.d_ref) ** s.n
+        # the previous sample's depths, then the new ones: E of all, and the steps in E and d
+        rows = np.concatenate((self._d[None], d if d.ndim > 1 else d[None]))
+        e_all = self._scale * (rows / s.d_ref) ** s.n
+        e = e_all[1:]
         # h_i = a h_(i-1) + b (E_i - E_(i-1)) over the k samples: lfilter's kernel computes each step
         # as b x_i + a h_(i-1), the same two products and one sum as the recursion (bit for bit);
         # called directly, as the public wrapper's array-API dispatch costs more than the filtering.
-        h = _linear_filter(self._h_num, self._h_den, _steps(self._e, e), 0, self._a * self.h[None])[0]
-        f = s.g * e + h + s.hc_damping * e * _steps(self._d, rows) / self.dt
-        self.h, self._e, self._d = h[-1], e[-1], rows[-1]
+        h = _linear_filter(self._h_num, self._h_den, e - e_all[:-1], 0, self._a * self.h[None])[0]
+        f = s.g * e + h + s.hc_damping * e * (rows[1:] - rows[:-1]) / self.dt
+        self.h, self._d = h[-1], rows[-1]
         return np.maximum(f if d.ndim > 1 else f[0], 0.0)
 
     def friction(self, normal, velocity) -> np.ndarray:
@@ -150,8 +151,3 @@ class ContactModel:
             out.append((scale * sx / s.delta, scale * sy / s.delta))
         self._shear, self.slipping = (sx, sy), slipping
         return np.array(out) if np.ndim(normal) else np.array(out[0])
-
-
-def _steps(previous: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """rows[i] - rows[i - 1], with `previous` before rows[0]."""
-    return rows - np.concatenate((previous[None], rows[:-1]))

@@ -149,13 +149,14 @@ class LabScene:
         # centre of pressure point after point, as its axis-0 sum did, hence cumsum), so the
         # demonstrator, which feels this wrench, moves exactly as it did.
         cop = np.cumsum(moments, axis=2)[:, :, -1] / np.where(total > 0.0, total, 1.0)  # no contact: 0
-        fx, fy = ft[:, 0], ft[:, 1]
+        turn = cop[2] * ft.T  # (cop_z fx, cop_z fy)
+        sums = moments[:2].sum(axis=2)  # (sum r_x fn, sum r_y fn)
         out = np.empty((len(tcp), 6))
         out[:, :2] = ft
         out[:, 2] = total
-        out[:, 3] = moments[1].sum(axis=1) - cop[2] * fy
-        out[:, 4] = cop[2] * fx - moments[0].sum(axis=1)
-        out[:, 5] = cop[0] * fy - cop[1] * fx
+        out[:, 3] = sums[1] - turn[1]
+        out[:, 4] = turn[0] - sums[0]
+        out[:, 5] = cop[0] * ft[:, 1] - cop[1] * ft[:, 0]
         return out
 
     def tcp_position(self) -> np.ndarray:
