@@ -124,14 +124,14 @@ class FTSensor:
         n = len(truth)
         ends = np.arange(self._k + 1, self._k + n + 1)  # each sample's end, in SAMPLE_HZ ticks
         self._k += n
-        if self._stride > 1:
-            keep = ends % self._stride == 0  # the sensor samples at the end of each of its periods
-            ends, truth = ends[keep], truth[keep]
+        if self._stride > 1:  # the sensor samples at the end of each of its periods
+            first = -int(ends[0]) % self._stride  # the first end that is a multiple of the stride
+            ends, truth = ends[first :: self._stride], truth[first :: self._stride]
         t = ends / SAMPLE_HZ
         y = truth @ self.coupling.T + self.bias + t[:, None] * self.drift
         # standard_normal draws what normal(0, 1) does from the same stream, minus its broadcasting
         y = y + self._rng.standard_normal(size=y.shape) * self._sigma
-        return self._q * np.round(y / self._q)
+        return self._q * np.rint(y / self._q)  # what np.round does at 0 decimals, without its wrapper
 
     def frame(self, truth: np.ndarray) -> np.ndarray:
         if self.spec is None:
