@@ -122,7 +122,7 @@ class FTSensor:
         coupling, bias, drift, white noise, quantisation. Advances the clock."""
         truth = np.atleast_2d(truth)
         n = len(truth)
-        ends = np.arange(self._k + 1, self._k + n + 1)  # each sample's end, in SAMPLE_HZ ticks
+        ends: np.ndarray = np.arange(self._k + 1, self._k + n + 1)  # each sample's end, in SAMPLE_HZ ticks
         self._k += n
         if self._stride > 1:  # the sensor samples at the end of each of its periods
             first = -int(ends[0]) % self._stride  # the first end that is a multiple of the stride
