@@ -1,12 +1,15 @@
 """The lab scene's frozen readings: tests/test_lab_speed.py checks the fast scene against them.
 
-    .venv/bin/python scripts/lab_speed_fixture.py [OUT.npz]
+    git worktree add /tmp/lab-ref 6b15c7e
+    PYTHONPATH=/tmp/lab-ref .venv/bin/python scripts/lab_speed_fixture.py [OUT.npz]
 
-Made once from the lab scene as it was before the speed-up (commit 6b15c7e), and never again:
-the file is the reference, so re-running this on the current code would only compare the code
-with itself. Each scenario (grid sponge, sensor level; bench variability on) records the wrench
-readings of explore, the demonstrator's 2000-frame wipe, a second explore of the same trial, and
-the 2000-frame playback of the demonstrated motion.
+Made once so from the lab scene as it was before the speed-up (6b15c7e: PYTHONPATH makes that
+checkout's hapticlog the one imported), and never again: the file is the reference, so re-running
+this on the current code would only compare the code with itself. Each scenario (grid sponge,
+sensor level; bench variability on) runs explore, the demonstrator's 2000-frame wipe, a second
+explore of the same trial, and the 2000-frame playback of the demonstrated motion, and records every
+reading the robot returned in each, approach and lift included, in float64: the episodes' float32
+would round a 1e-15 difference up to a float32 step.
 """
 
 from __future__ import annotations
