@@ -36,6 +36,8 @@ from hapticlog.workspace import DEFAULT_TABLE_HEIGHT
 SUB = SAMPLE_HZ // FPS  # contact/sensor samples per control period
 FLANGE_HEIGHT = SPONGE_SIZE[2]  # sensor origin above the face centre (face down)
 TARE_FRAMES = 10  # free-air periods averaged by the tare at reset
+_FRACTIONS = (np.arange(1, SUB + 1) / SUB)[:, None]  # where in the period each sample is (end = 1)
+_FLANGE = np.array([0.0, 0.0, FLANGE_HEIGHT])  # sensor origin from the tcp
 
 
 class LabScene:
@@ -105,6 +107,8 @@ class LabScene:
         )
         self.material = LabSponge.from_sponge(key, self.trial.friction_scale)
         self._offsets = bench.face_offsets(self.trial)
+        self._offsets_t = np.ascontiguousarray(self._offsets.T)
+        self._table_z = self.table_z
         self.contact = ContactModel(self.material, len(self._offsets), 1.0 / SAMPLE_HZ)
         self.sensor.start_episode(np.random.default_rng(sensor_seq))
         self._tcp = self.arm.tcp_position()
@@ -126,30 +130,37 @@ class LabScene:
         start, end = self._tcp, self.arm.tcp_position()
         self._tcp = end
         velocity = (end[:2] - start[:2]) * FPS
-        truth = np.empty((SUB, 6))
-        for i in range(SUB):
-            tcp = start + (end - start) * ((i + 1) / SUB)
-            truth[i] = self._contact_wrench(tcp, velocity)
+        tcp = start + (end - start) * _FRACTIONS  # the period's SUB samples, linear in time
+        truth = self._contact_wrenches(tcp, velocity)
         self._truth = truth[-1]
         self._reading = self.sensor.frame(truth)
         return self._reading
 
-    def _contact_wrench(self, tcp: np.ndarray, velocity: np.ndarray) -> np.ndarray:
-        points = tcp + self._offsets
-        fn = self.contact.normal_forces(self.table_z - points[:, 2])
-        total = float(fn.sum())
+    def _contact_wrenches(self, tcp: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """The wrench (k, 6) on the sponge at k consecutive tcp positions (k, 3), all at once."""
+        # Axis-first layout (xyz, k, points): numpy's loops run over the points, not over 3 axes.
+        points = tcp.T[:, :, None] + self._offsets_t[:, None, :]
+        fn = self.contact.normal_forces(self._table_z - points[2])
+        total = fn.sum(axis=1)
         ft = self.contact.friction(total, velocity)
-        origin = tcp + np.array([0.0, 0.0, FLANGE_HEIGHT])
-        r = points - origin
-        # sum over points of r x (0, 0, fn), plus friction at the centre of pressure
-        torque = np.array([(r[:, 1] * fn).sum(), -(r[:, 0] * fn).sum(), 0.0])
-        if total > 0.0:
-            cop = (r * fn[:, None]).sum(axis=0) / total
-            torque += np.cross(cop, (ft[0], ft[1], 0.0))
-        return np.array((ft[0], ft[1], total, *torque))
+        moments = (points - (tcp + _FLANGE).T[:, :, None]) * fn  # r fn per point, r from the flange
+        # sum over points of r x (0, 0, fn), plus friction at the centre of pressure (cop x (ft, 0)).
+        # The sums add in the one-sample form's order (the torques pairwise, numpy's 1-D sum; the
+        # centre of pressure point after point, as its axis-0 sum did, hence cumsum), so the
+        # demonstrator, which feels this wrench, moves exactly as it did.
+        cop = np.cumsum(moments, axis=2)[:, :, -1] / np.where(total > 0.0, total, 1.0)  # no contact: 0
+        turn = cop[2] * ft.T  # (cop_z fx, cop_z fy)
+        sums = moments[:2].sum(axis=2)  # (sum r_x fn, sum r_y fn)
+        out = np.empty((len(tcp), 6))
+        out[:, :2] = ft
+        out[:, 2] = total
+        out[:, 3] = sums[1] - turn[1]
+        out[:, 4] = turn[0] - sums[0]
+        out[:, 5] = cop[0] * ft[:, 1] - cop[1] * ft[:, 0]
+        return out
 
     def tcp_position(self) -> np.ndarray:
-        return self.arm.tcp_position()
+        return self._tcp.copy()  # = self.arm.tcp_position(): only _advance and reset move the arm
 
     def wrench(self) -> np.ndarray:
         """The tared sensor reading at the end of the last control period."""
