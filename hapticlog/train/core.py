@@ -136,6 +136,14 @@ def _force_batch(config, x):
     return x.reshape(*x.shape[:2], config.exploration_frames, config.force_channels)
 
 
+class DivergedError(HapticlogError):
+    """A model's training loss became NaN or inf; `model_index` is its place in the batch."""
+
+    def __init__(self, message: str, model_index: int) -> None:
+        super().__init__(message)
+        self.model_index = model_index
+
+
 def _check_finite_loss(per_model, seeds, what: str, epoch: int, step: int) -> None:
     """Stop at the first NaN/inf loss: a diverged model must never be saved as a checkpoint."""
     import torch
@@ -143,9 +151,10 @@ def _check_finite_loss(per_model, seeds, what: str, epoch: int, step: int) -> No
     bad = (~torch.isfinite(per_model)).nonzero()
     if len(bad):
         k = int(bad[0, 0])
-        raise HapticlogError(
+        raise DivergedError(
             f"{what} loss of the model with seed {seeds[k]} became {float(per_model[k])} at epoch {epoch + 1}, "
-            f"step {step + 1}: the inputs or the learning rate make it diverge; nothing was saved"
+            f"step {step + 1}: the inputs or the learning rate make it diverge; nothing was saved",
+            k,
         )
 
 
@@ -163,7 +172,7 @@ def pretrain_core(config, x, seeds, epochs: int, batch_size: int, lr: float, pro
     n_batches = math.ceil(M / bs)
     perm_gens = [_generator(s, 3) for s in seeds]
     eps_noise = _Noise(seeds, 1, (bs, L), "normal")
-    drop_noise = _Noise(seeds, 2, (bs, L), "uniform")
+    drop_noise = _Noise(seeds, 2, (bs, config.dropout_width), "uniform")
     hist = torch.zeros(epochs, K)
     rec_hist, kl_hist = torch.zeros(epochs, K), torch.zeros(epochs, K)
     rows = torch.arange(K)[:, None]
@@ -207,10 +216,13 @@ def lfd_core(
     lr: float,
     joint: bool,
     progress: bool,
+    posteriors=None,
 ) -> _Result:
     """x: (K, N, 2400) scaled explorations, y: (K, N, 6000) scaled motions, weight: (K, N) 1 for a
     real demonstration and 0 for padding (padded rows get zero weight in each model's mean).
-    Frozen encoder unless `joint`."""
+    Frozen encoder unless `joint`. `posteriors` (K, N, 2 * latent), when given, are the frozen
+    encoders' outputs (x is then unused): how a fixed projection (PCA, true labels) is fed to the
+    same decoder and training (hapticlog.study.controls)."""
     import torch
 
     plugin = load_plugin()
@@ -221,6 +233,8 @@ def lfd_core(
     batch = {plugin.ACTION_KEY: y.reshape(K, N, config.motion_frames, config.motion_channels)}
     if joint:
         batch[plugin.FORCE_KEY] = _force_batch(config, x)
+    elif posteriors is not None:
+        batch[plugin.POSTERIOR_KEY] = posteriors
     else:  # a frozen encoder's posterior is a constant of step 2: computed once, not every epoch
         with torch.no_grad():
             forces = _force_batch(config, x)
@@ -229,7 +243,7 @@ def lfd_core(
             )
     rows = [int(r) for r in weight.sum(-1).tolist()]  # real demonstrations come first
     eps_noise = _Noise(seeds, 11, (N, L), "normal", rows)
-    drop_noise = _Noise(seeds, 12, (N, L), "uniform", rows)
+    drop_noise = _Noise(seeds, 12, (N, config.dropout_width), "uniform", rows)
     mean_weight = weight / weight.sum(-1, keepdim=True)  # (K, N)
     hist = torch.zeros(epochs, K)
     t0 = time.perf_counter()

@@ -6,7 +6,15 @@ processor steps with ProcessorStepRegistry; LeRobot's register_third_party_plugi
 """
 
 from .checkpoint_haptic_lfd import ALLOWED_STEPS, load_checkpoint, load_processors, read_config
-from .configuration_haptic_lfd import ACTION_KEY, FORCE_KEY, POSTERIOR_KEY, HapticLfdConfig, HapticLfdError
+from .configuration_haptic_lfd import (
+    ACTION_KEY,
+    ARCHITECTURE_PRESETS,
+    FORCE_KEY,
+    POSTERIOR_KEY,
+    HapticLfdConfig,
+    HapticLfdError,
+    architecture_fields,
+)
 from .modeling_haptic_lfd import HapticLfdPolicy, LatentNoise, check_checkpoint_type
 from .processor_haptic_lfd import (
     check_exploration,
@@ -20,12 +28,14 @@ from .processor_haptic_lfd import (
 __all__ = [
     "ACTION_KEY",
     "ALLOWED_STEPS",
+    "ARCHITECTURE_PRESETS",
     "FORCE_KEY",
     "POSTERIOR_KEY",
     "HapticLfdConfig",
     "HapticLfdError",
     "HapticLfdPolicy",
     "LatentNoise",
+    "architecture_fields",
     "check_checkpoint_type",
     "check_exploration",
     "check_motion",

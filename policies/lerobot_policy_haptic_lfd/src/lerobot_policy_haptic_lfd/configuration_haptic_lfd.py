@@ -21,6 +21,31 @@ POSTERIOR_KEY = "observation.haptic_posterior"
 ACTION_KEY = "action"
 
 _ACTIVATIONS = ("relu", "sigmoid", "identity")
+_ARCHITECTURES = ("linear", "template")
+# The two readings of the paper's "1 fully connected encoder layer, 1 sampling step, and 1 fully
+# connected decoder layer with ReLU" (docs/policy.md, docs/preregistration.md), as the config fields
+# each sets: `architecture_fields(name)`.
+ARCHITECTURE_PRESETS: dict[str, dict[str, object]] = {
+    # no hidden layer: Linear(2400, 2L); ReLU on the reconstruction; dropout on the latent
+    "linear": {"architecture": "linear", "vae_output_activation": "relu", "motion_output_activation": "identity"},
+    # the VAE template: a hidden ReLU layer on each side, dropout on the decoders' hidden layer,
+    # sigmoid outputs (the data are scaled into [0, 0.9], inside the sigmoid's range)
+    "template": {
+        "architecture": "template",
+        "hidden_dim": 32,
+        "vae_output_activation": "sigmoid",
+        "motion_output_activation": "sigmoid",
+    },
+}
+
+
+def architecture_fields(name: str) -> dict[str, object]:
+    """The config fields of a named architecture reading ("linear" or "template")."""
+    if name not in ARCHITECTURE_PRESETS:
+        raise HapticLfdError(f"architecture {name!r}: use one of {', '.join(ARCHITECTURE_PRESETS)}")
+    return dict(ARCHITECTURE_PRESETS[name])
+
+
 _LATENT_MODES = ("sample", "mean")
 
 
@@ -39,13 +64,18 @@ class HapticLfdConfig(PreTrainedConfig):
 
     # --- haptic VAE (step 1) ----------------------------------------------------------------
     latent_dim: int = 5
+    # "linear": encoder Linear(2400, 2L), decoders Linear(L, out) (today's reading, the default);
+    # "template": encoder Linear(2400, H) + ReLU + Linear(H, 2L), decoders Linear(L, H) + ReLU +
+    # dropout + Linear(H, out). Named presets: ARCHITECTURE_PRESETS.
+    architecture: str = "linear"
+    hidden_dim: int = 32  # H, the template's hidden width (unused by "linear")
     # The paper: "1 fully connected encoder layer, 1 sampling step, and 1 fully connected decoder
     # layer with ReLU as the activation function". With one layer each side the only place a ReLU
     # does not cripple the Gaussian parameters is the reconstruction output (targets are in
     # [0, 0.9], so a non-negative output is natural). "relu" | "sigmoid" | "identity".
     vae_output_activation: str = "relu"
-    # Dropout "on the decoder": applied to the decoder's input (the sampled latent), the only
-    # tensor a single-layer decoder has besides its output.
+    # Dropout "on the decoder": for "linear" applied to the decoder's input (the sampled latent),
+    # the only tensor a single-layer decoder has besides its output; for "template" to its hidden layer.
     vae_decoder_dropout: float = 0.1
     kl_beta: float = 0.06
     # Reconstruction MSE summed over the 2400 inputs of a sample (then averaged over the batch),
@@ -111,6 +141,8 @@ class HapticLfdConfig(PreTrainedConfig):
         for name in ("vae_output_activation", "motion_output_activation"):
             if getattr(self, name) not in _ACTIVATIONS:
                 raise HapticLfdError(f"{name}={getattr(self, name)!r}: use one of {', '.join(_ACTIVATIONS)}")
+        if self.architecture not in _ARCHITECTURES:
+            raise HapticLfdError(f"architecture={self.architecture!r}: use one of {', '.join(_ARCHITECTURES)}")
         for name in ("lfd_train_latent", "inference_latent"):
             if getattr(self, name) not in _LATENT_MODES:
                 raise HapticLfdError(f"{name}={getattr(self, name)!r}: use one of {', '.join(_LATENT_MODES)}")
@@ -126,6 +158,7 @@ class HapticLfdConfig(PreTrainedConfig):
             "motion_frames",
             "motion_channels",
             "latent_dim",
+            "hidden_dim",
             "pretrain_epochs",
             "pretrain_batch_size",
             "lfd_epochs",
@@ -165,6 +198,11 @@ class HapticLfdConfig(PreTrainedConfig):
     @property
     def motion_dim(self) -> int:
         return self.motion_frames * self.motion_channels
+
+    @property
+    def dropout_width(self) -> int:
+        """Width of the tensor the decoders' dropout acts on: the latent, or the hidden layer."""
+        return self.hidden_dim if self.architecture == "template" else self.latent_dim
 
     # The policy maps a whole exploration to a whole motion. hapticlog.train trains it on
     # episode-level arrays; lerobot-train's per-frame sampler gets the same sample from each

@@ -1,11 +1,15 @@
 """The `haptic_lfd` policy: haptic VAE encoder (step 1) + motion decoder (step 2), Aoyama et al.
 
     exploration wrench (B, 400, 6), scaled to [0, 0.9]
-      -> flatten (B, 2400) -> encoder: Linear(2400, 2*latent) -> (mu, logvar)
+      -> flatten (B, 2400) -> encoder -> (mu, logvar)
       -> z = mu (inference) or mu + exp(logvar/2) * eps (training)
-      -> haptic decoder: Dropout -> Linear(latent, 2400) -> ReLU     (step 1 reconstruction)
-      -> motion decoder: Dropout -> Linear(latent, 6000) -> identity (step 2 wiping motion)
+      -> haptic decoder (step 1 reconstruction, 2400) / motion decoder (step 2 wiping motion, 6000)
       -> (B, 2000, 3) scaled motion; the post-processor maps it back to metres.
+
+Two architectures (config.architecture, docs/policy.md):
+    "linear":   encoder Linear(2400, 2L); decoders Dropout(z) -> Linear(L, out) -> activation
+    "template": encoder Linear(2400, H) -> ReLU -> Linear(H, 2L);
+                decoders Linear(L, H) -> ReLU -> Dropout -> Linear(H, out) -> activation
 
 This module is the only definition of the network and of its two losses. `forward` is what
 LeRobot's training loop calls and what hapticlog.train vmaps over K stacked models
@@ -94,6 +98,64 @@ class _LinearMSE(torch.autograd.Function):
         return _LinearMSE.apply(*args), (0, 0)
 
 
+class _SigmoidMLPMSE(torch.autograd.Function):
+    """Per-sample mean squared error of the template's motion decoder,
+    mean_d (sigmoid(relu(z W1^T + b1) * keep W2^T + b2) - y)_d^2, shape (..., B), with a fused backward
+    and its own vmap rule (as _LinearMSE): autograd's graph makes about twice as many passes over
+    the (B, 6000) output, which dominate step 2 (scripts/bench_train.py). `keep` is the hidden
+    layer's inverted-dropout multiplier (0 or 1/(1-p); ones without dropout).
+    tests/test_template_architecture.py checks these gradients against autograd's."""
+
+    @staticmethod
+    def forward(z, w1, b1, w2, b2, target, keep):
+        if z.ndim == 2:
+            a = torch.addmm(b1, z, w1.T)
+            h = a.clamp_min(0.0).mul_(keep)
+            p = torch.addmm(b2, h, w2.T).sigmoid_()
+        else:  # stacked models (the vmap rule below)
+            a = torch.baddbmm(b1.unsqueeze(-2), z, w1.mT)
+            h = a.clamp_min(0.0).mul_(keep)
+            p = torch.baddbmm(b2.unsqueeze(-2), h, w2.mT).sigmoid_()
+        diff = p - target
+        loss = torch.linalg.vector_norm(diff, dim=-1).square_().div_(diff.shape[-1])
+        # d loss / d pre-activation, up to the per-sample factor 2 / D * grad: kept instead of p
+        g = diff.mul_(p).mul_(p.neg_().add_(1.0))
+        dmask = keep * (a > 0)
+        return loss, g, h, dmask
+
+    @staticmethod
+    def setup_context(ctx, inputs, output):
+        z, w1, _, w2, _, _, _ = inputs
+        _, g, h, dmask = output
+        ctx.mark_non_differentiable(g, h, dmask)
+        ctx.set_materialize_grads(False)
+        ctx.save_for_backward(z, w1, w2, g, h, dmask)
+
+    @staticmethod
+    def backward(ctx, grad_loss, *_unused):
+        z, w1, w2, g, h, dmask = ctx.saved_tensors
+        g = g.mul((grad_loss * (2.0 / g.shape[-1])).unsqueeze(-1))
+        dh = torch.matmul(g, w2).mul_(dmask)
+        dz = torch.matmul(dh, w1) if ctx.needs_input_grad[0] else None
+        return dz, torch.matmul(dh.mT, z), dh.sum(-2), torch.matmul(g.mT, h), g.sum(-2), None, None
+
+    @staticmethod
+    def vmap(info, in_dims, *args):
+        def front(t: Tensor, dim: int | None) -> Tensor:
+            return t.expand(info.batch_size, *t.shape) if dim is None else t.movedim(dim, 0)
+
+        return _SigmoidMLPMSE.apply(*(front(t, d) for t, d in zip(args, in_dims, strict=True))), (0, 0, 0, 0)
+
+
+class _HiddenLayerDecoder(nn.Module):
+    """The template's decoder: Linear(latent, hidden) -> ReLU -> (dropout) -> Linear(hidden, out)."""
+
+    def __init__(self, latent: int, hidden: int, out: int) -> None:
+        super().__init__()
+        self.hidden = nn.Linear(latent, hidden)
+        self.out = nn.Linear(hidden, out)
+
+
 class HapticLfdPolicy(PreTrainedPolicy):
     config_class = HapticLfdConfig
     name = "haptic_lfd"
@@ -102,10 +164,20 @@ class HapticLfdPolicy(PreTrainedPolicy):
         super().__init__(config)
         config.validate_features()
         self.config: HapticLfdConfig = config
-        latent = config.latent_dim
-        self.encoder = nn.Linear(config.exploration_dim, 2 * latent)
-        self.haptic_decoder = nn.Linear(latent, config.exploration_dim)
-        self.motion_decoder = nn.Linear(latent, config.motion_dim)
+        latent, hidden = config.latent_dim, config.hidden_dim
+        self.encoder: nn.Module
+        self.haptic_decoder: nn.Module
+        self.motion_decoder: nn.Module
+        if config.architecture == "template":
+            self.encoder = nn.Sequential(
+                nn.Linear(config.exploration_dim, hidden), nn.ReLU(), nn.Linear(hidden, 2 * latent)
+            )
+            self.haptic_decoder = _HiddenLayerDecoder(latent, hidden, config.exploration_dim)
+            self.motion_decoder = _HiddenLayerDecoder(latent, hidden, config.motion_dim)
+        else:
+            self.encoder = nn.Linear(config.exploration_dim, 2 * latent)
+            self.haptic_decoder = nn.Linear(latent, config.exploration_dim)
+            self.motion_decoder = nn.Linear(latent, config.motion_dim)
         self.reset()
         if kwargs.get("dataset_meta") is not None:  # LeRobot's make_policy building a policy to train
             from .lerobot_train_haptic_lfd import prepare_for_lerobot_train
@@ -200,22 +272,37 @@ class HapticLfdPolicy(PreTrainedPolicy):
             return mu
         return mu + torch.exp(0.5 * logvar) * (torch.randn_like(mu) if eps is None else eps)
 
-    def _dropout(self, z: Tensor, p: float, u: Tensor | None) -> Tensor:
-        """Inverted dropout on the latent (training mode only), from uniforms u if given."""
+    def _keep(self, like: Tensor, p: float, u: Tensor | None) -> Tensor | None:
+        """Inverted-dropout multiplier (0 or 1/(1-p)) shaped like `like`, from uniforms u if given;
+        None when no dropout applies (eval mode, p = 0)."""
         if not self.training or p <= 0:
-            return z
-        u = torch.rand_like(z) if u is None else u
-        return z * ((u >= p).to(z.dtype) / (1.0 - p))
+            return None
+        u = torch.rand_like(like) if u is None else u
+        return (u >= p).to(like.dtype) / (1.0 - p)
+
+    def _dropout(self, x: Tensor, p: float, u: Tensor | None) -> Tensor:
+        keep = self._keep(x, p, u)
+        return x if keep is None else x * keep
+
+    def _decode(self, decoder: nn.Module, z: Tensor, p: float, u: Tensor | None, act: str) -> Tensor:
+        """One decoder on z (B, latent), dropout p from uniforms u (on the latent for "linear", on
+        the hidden layer for "template"), output activation `act`; (B, out)."""
+        if isinstance(decoder, _HiddenLayerDecoder):
+            h = self._dropout(F.relu(decoder.hidden(z)), p, u)
+            return activation(act, decoder.out(h))
+        return activation(act, decoder(self._dropout(z, p, u)))
 
     def decode_haptic(self, z: Tensor, noise: LatentNoise | None = None) -> Tensor:
-        z = self._dropout(z, self.config.vae_decoder_dropout, noise.dropout_u if noise else None)
-        out = activation(self.config.vae_output_activation, self.haptic_decoder(z))
+        u = noise.dropout_u if noise else None
+        out = self._decode(
+            self.haptic_decoder, z, self.config.vae_decoder_dropout, u, self.config.vae_output_activation
+        )
         return out.reshape(z.shape[0], self.config.exploration_frames, self.config.force_channels)
 
     def decode_motion(self, z: Tensor, dropout: bool = True, noise: LatentNoise | None = None) -> Tensor:
-        if dropout:
-            z = self._dropout(z, self.config.motion_decoder_dropout, noise.dropout_u if noise else None)
-        out = activation(self.config.motion_output_activation, self.motion_decoder(z))
+        p = self.config.motion_decoder_dropout if dropout else 0.0
+        u = noise.dropout_u if noise else None
+        out = self._decode(self.motion_decoder, z, p, u, self.config.motion_output_activation)
         return out.reshape(z.shape[0], self.config.motion_frames, self.config.motion_channels)
 
     def vae_loss(self, force: Tensor, noise: LatentNoise | None = None) -> tuple[Tensor, Tensor, Tensor]:
@@ -242,9 +329,15 @@ class HapticLfdPolicy(PreTrainedPolicy):
             raise HapticLfdError("motion_loss needs the explorations' force or their posterior")
         z = self.latent(mu, logvar, self.config.lfd_train_latent, noise.eps if noise else None)
         target = motion.reshape(motion.shape[0], -1)
-        if self.config.motion_output_activation == "identity":
-            z = self._dropout(z, self.config.motion_decoder_dropout, noise.dropout_u if noise else None)
-            w, b = self.motion_decoder.weight, self.motion_decoder.bias
-            return _LinearMSE.apply(z, w, b, target)[0]
+        u = noise.dropout_u if noise else None
+        dec = self.motion_decoder
+        if isinstance(dec, _HiddenLayerDecoder) and self.config.motion_output_activation == "sigmoid":
+            keep = self._keep(z.new_empty(z.shape[0], self.config.hidden_dim), self.config.motion_decoder_dropout, u)
+            keep = torch.ones(z.shape[0], self.config.hidden_dim, dtype=z.dtype) if keep is None else keep
+            h, o = dec.hidden, dec.out
+            return _SigmoidMLPMSE.apply(z, h.weight, h.bias, o.weight, o.bias, target, keep)[0]
+        if isinstance(dec, nn.Linear) and self.config.motion_output_activation == "identity":
+            z = self._dropout(z, self.config.motion_decoder_dropout, u)
+            return _LinearMSE.apply(z, dec.weight, dec.bias, target)[0]
         pred = self.decode_motion(z, noise=noise).reshape(target.shape)
         return (pred - target).pow(2).mean(-1)
