@@ -22,40 +22,117 @@ def _ints(text: str, what: str) -> tuple[int, ...]:
 
 
 def experiment(
-    out: Annotated[Path, typer.Option("--out", help="Output folder: data/, models/, results/.")] = Path(
-        "runs/experiment"
-    ),
-    explore: Annotated[Path | None, typer.Option("--explore", help="Reuse this exploration dataset.")] = None,
+    config: Annotated[
+        str,
+        typer.Option(
+            "--config",
+            help="primary (the pre-registered cell), linear, equal_steps, a grid-... cell, grid (all 12), "
+            "smoke (small), or previous (the one-simulator study).",
+        ),
+    ] = "primary",
+    out: Annotated[Path | None, typer.Option("--out", help="Output folder (default runs/<config>).")] = None,
+    replicates: Annotated[
+        int | None, typer.Option("--replicates", min=1, help="Replicates to have (default: the configuration's).")
+    ] = None,
+    workers: Annotated[
+        int, typer.Option("--workers", min=1, help="Processes (at most the CPU count).")
+    ] = DEFAULT_WORKERS,
+    docs: Annotated[
+        Path | None, typer.Option("--docs", help="Also copy results.json, the tables and the PNGs here.")
+    ] = None,
+    explore: Annotated[Path | None, typer.Option("--explore", help="previous: reuse this exploration dataset.")] = None,
     demos: Annotated[
-        Path | None, typer.Option("--demos", help="Reuse this demonstration dataset (all 12 grid sponges).")
+        Path | None, typer.Option("--demos", help="previous: reuse this demonstration dataset (all 12 grid sponges).")
     ] = None,
     episodes: Annotated[
-        int, typer.Option("--episodes", min=1, help="Exploration episodes to collect (at least max M).")
-    ] = 1000,
-    m_values: Annotated[str, typer.Option("--m", help="Comma-separated pre-training set sizes M.")] = "10,200,1000",
-    seeds: Annotated[str, typer.Option("--seeds", help="Comma-separated training seeds.")] = "0,1,2,3,4",
-    splits: Annotated[str, typer.Option("--splits", help="Comma-separated splits, or 'all'.")] = "all",
-    workers: Annotated[
-        int, typer.Option("--workers", min=1, help="Simulation processes (at most the CPU count).")
-    ] = DEFAULT_WORKERS,
-    pretrain_epochs: Annotated[
-        int | None, typer.Option("--pretrain-epochs", min=1, help="Default: the paper's 200.")
+        int | None, typer.Option("--episodes", min=1, help="previous: exploration episodes (default 1000).")
     ] = None,
-    lfd_epochs: Annotated[int | None, typer.Option("--lfd-epochs", min=1, help="Default: the paper's 10000.")] = None,
-    docs: Annotated[
-        Path | None, typer.Option("--docs", help="Also copy results.json, results.md and the PNGs here.")
+    m_values: Annotated[str | None, typer.Option("--m", help="previous: set sizes M (default 10,200,1000).")] = None,
+    seeds: Annotated[str | None, typer.Option("--seeds", help="previous: training seeds (default 0,1,2,3,4).")] = None,
+    splits: Annotated[str | None, typer.Option("--splits", help="previous: splits, or 'all'.")] = None,
+    pretrain_epochs: Annotated[
+        int | None, typer.Option("--pretrain-epochs", min=1, help="previous: default the paper's 200.")
+    ] = None,
+    lfd_epochs: Annotated[
+        int | None, typer.Option("--lfd-epochs", min=1, help="previous: default the paper's 10000.")
     ] = None,
 ) -> None:
-    """Reproduce the paper: 4 splits x (baseline, M=10/200/1000) x 5 seeds, playback in simulation."""
+    """The pre-registered study (docs/preregistration.md): pre-train in simulation, demonstrate and
+    test on the lab bench, every model and control, R replicates, verdict by the written rule.
+    Prints its plan and estimated time first; an interrupted run continues where it stopped."""
+    from hapticlog.record.recorder import check_workers
+
+    check_workers(workers)
+    previous_flags = {
+        "--explore": explore,
+        "--demos": demos,
+        "--episodes": episodes,
+        "--m": m_values,
+        "--seeds": seeds,
+        "--splits": splits,
+        "--pretrain-epochs": pretrain_epochs,
+        "--lfd-epochs": lfd_epochs,
+    }
+    if config == "previous":
+        if replicates is not None:
+            raise HapticlogError("--replicates is for the pre-registered configurations; previous uses --seeds")
+        _previous(
+            out or Path("runs/experiment"),
+            workers,
+            docs,
+            explore,
+            demos,
+            episodes,
+            m_values,
+            seeds,
+            splits,
+            pretrain_epochs,
+            lfd_epochs,
+        )
+        return
+    given = [k for k, v in previous_flags.items() if v is not None]
+    if given:
+        raise HapticlogError(f"{given[0]} belongs to --config previous (the one-simulator study), not to {config!r}")
+    from hapticlog.study.cells import GRID_CELLS, get_cell
+    from hapticlog.study.runner import run_cell
+
+    names = list(GRID_CELLS) if config == "grid" else [config]
+    cells = [get_cell(n) for n in names]
+    if config == "grid":
+        from hapticlog.study.runner import _hms, estimate_seconds
+
+        total = sum(estimate_seconds(c, replicates or c.replicates, workers, c.pool_size)["total"] for c in cells)
+        typer.echo(f"[experiment] the sensitivity grid: {len(cells)} cells, estimated {_hms(total)} here in all")
+    for cell in cells:
+        where = (out or Path("runs")) / cell.name if config == "grid" or out is None else out
+        results = run_cell(cell, where, workers=workers, say=typer.echo, replicates=replicates)
+        _finish_cell(results, where / "results", docs if config != "grid" else None)
+
+
+def _finish_cell(results: dict, results_dir: Path, docs: Path | None) -> None:
+    import shutil
+
+    typer.echo((results_dir / "tables.md").read_text())
+    if docs is not None:
+        docs.mkdir(parents=True, exist_ok=True)
+        for path in results_dir.iterdir():
+            if path.suffix in (".json", ".md", ".png"):
+                shutil.copy2(path, docs / path.name)
+        typer.echo(f"copied results to {docs}")
+    typer.echo(f"results in {results_dir}; this run took {results['timing_s']['this_run']:.0f} s")
+
+
+def _previous(out, workers, docs, explore, demos, episodes, m_values, seeds, splits, pretrain_epochs, lfd_epochs):
+    """The earlier one-simulator study: 4 splits x (baseline, M=10/200/1000) x 5 seeds."""
     from hapticlog.study.config import SPLITS, ExperimentConfig
     from hapticlog.study.pipeline import run_experiment
 
     cfg = ExperimentConfig(
         out=out,
-        explore_episodes=episodes,
-        m_values=_ints(m_values, "--m"),
-        seeds=_ints(seeds, "--seeds"),
-        splits=tuple(SPLITS) if splits == "all" else tuple(s.strip() for s in splits.split(",")),
+        explore_episodes=episodes or 1000,
+        m_values=_ints(m_values or "10,200,1000", "--m"),
+        seeds=_ints(seeds or "0,1,2,3,4", "--seeds"),
+        splits=tuple(SPLITS) if splits in (None, "all") else tuple(s.strip() for s in splits.split(",")),
         workers=workers,
         explore_root=explore,
         demo_root=demos,

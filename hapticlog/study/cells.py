@@ -1,0 +1,122 @@
+"""The pre-registered study's named configurations (docs/preregistration.md, section 8): the
+primary cell, its two sensitivity variants (linear architecture, equal step-1 optimiser steps)
+and the 12 cells of the sensitivity grid. `hapticlog experiment --config NAME` runs one of them;
+`--config previous` is the earlier one-simulator study (hapticlog.study.pipeline).
+
+Every number here is the pre-registration's, as amended before any run (Amendment 1 in
+docs/preregistration.md: hidden width 32, step-2 epochs 1000); none is tuned to a result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from hapticlog.errors import HapticlogError
+from hapticlog.study.config import SPLITS
+
+# Models with a motion decoder, in the order the report lists them (docs/preregistration.md, sec. 3).
+PRETRAINED = "pretrained"  # + _M: pretrained_10 ... pretrained_1000
+FROZEN_CONTROLS = ("random_encoder", "pca5", "oracle")
+JOINT_MODELS = ("baseline", "baseline_pool_norm")
+NO_DECODER = ("mean_demo", "demonstration")
+
+POOL_SEED = 20261213  # the 5000-exploration sim pool, recorded once
+BOOTSTRAP_SEED = 20261213
+SENSORS = ("none", "lab_grade", "low_cost")
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    name: str
+    sensor: str = "lab_grade"
+    contact_variability: bool = True
+    demonstrator_variability: bool = True
+    architecture: str = "template"
+    hidden_dim: int = 32
+    replicates: int = 20
+    m_values: tuple[int, ...] = (10, 30, 100, 300, 1000)
+    pool_size: int = 5000
+    probe_explorations: int = 200
+    pretrain_epochs: int = 200
+    pretrain_batch_size: int = 32
+    # None: the paper's epochs whatever M (primary); an int: that many optimiser steps for every M
+    equal_steps: int | None = None
+    lfd_epochs: int = 1000
+    wipe_start: int = 300  # endpoints over wipe frames wipe_start..1999
+    splits: tuple[str, ...] = tuple(SPLITS)  # the paper's four; fewer only for the smoke test
+
+    def __post_init__(self) -> None:
+        if self.sensor not in SENSORS:
+            raise HapticlogError(f"sensor {self.sensor!r}: use one of {', '.join(SENSORS)}")
+        if max(self.m_values) > self.pool_size:
+            raise HapticlogError(f"M={max(self.m_values)} needs a pool of at least that many explorations")
+        unknown = [s for s in self.splits if s not in SPLITS]
+        if unknown or not self.splits:
+            raise HapticlogError(f"unknown split {unknown[0] if unknown else ''!r}; splits are {', '.join(SPLITS)}")
+        if self.replicates < 1:
+            raise HapticlogError("a cell needs at least one replicate")
+
+    @property
+    def m_max(self) -> int:
+        return max(self.m_values)
+
+    def pretrain_epochs_for(self, m: int) -> int:
+        """Step-1 epochs for a set of M explorations: the paper's 200, or as many as give
+        `equal_steps` optimiser steps (batches of pretrain_batch_size)."""
+        if self.equal_steps is None:
+            return self.pretrain_epochs
+        return max(1, math.ceil(self.equal_steps / math.ceil(m / self.pretrain_batch_size)))
+
+    def models(self) -> list[str]:
+        """Every model and control of one split, in report order."""
+        return [
+            *(f"{PRETRAINED}_{m}" for m in self.m_values),
+            *JOINT_MODELS,
+            *FROZEN_CONTROLS,
+            *NO_DECODER,
+        ]
+
+    def to_json(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+
+
+def _grid() -> dict[str, Cell]:
+    out = {}
+    for sensor in SENSORS:
+        for contact in (False, True):
+            for demo in (False, True):
+                name = f"grid-{sensor}-contact_{'on' if contact else 'off'}-demo_{'on' if demo else 'off'}"
+                out[name] = Cell(name, sensor=sensor, contact_variability=contact, demonstrator_variability=demo)
+    return out
+
+
+PRIMARY = Cell("primary")
+CELLS: dict[str, Cell] = {
+    "primary": PRIMARY,
+    "linear": dataclasses.replace(PRIMARY, name="linear", architecture="linear"),
+    "equal_steps": dataclasses.replace(PRIMARY, name="equal_steps", equal_steps=6400),
+    **_grid(),
+    # every stage on a small scale, one split (tests, trying the command out)
+    "smoke": dataclasses.replace(
+        PRIMARY,
+        name="smoke",
+        replicates=2,
+        m_values=(10, 40),
+        pool_size=60,
+        probe_explorations=10,
+        pretrain_epochs=5,
+        lfd_epochs=30,
+        hidden_dim=8,
+        splits=("friction_interpolation",),
+    ),
+}
+GRID_CELLS = tuple(n for n in CELLS if n.startswith("grid-"))
+
+
+def get_cell(name: str) -> Cell:
+    if name not in CELLS:
+        raise HapticlogError(
+            f"unknown configuration {name!r}; use previous, grid (all grid cells), or one of {', '.join(CELLS)}"
+        )
+    return CELLS[name]

@@ -1,0 +1,174 @@
+"""`hapticlog experiment --config NAME`: the plan and its estimated time, the replicates (in worker
+processes, each a whole replicate), progress, then the pre-registered analysis and the report.
+
+Replicates already on disk (out/replicates/rNN.json) are kept and not recomputed, so an
+interrupted run, or one asked for more replicates later, continues where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from hapticlog.errors import HapticlogError
+from hapticlog.study.cells import Cell
+from hapticlog.study.config import split_sponges
+
+# Unit costs per process on the 2-core machine this was written on, both cores busy (seconds),
+# from the stage times `run_replicate` reports (replicates/rNN.json "timing_s"); they only scale
+# the printed estimate.
+SECONDS_PER_LAB_FRAME = 2.5e-4
+SECONDS_PER_POOL_EPISODE = 0.07
+SECONDS_PER_STEP2_MODEL_EPOCH = {"template": 2.0e-3, "linear": 1.4e-3}
+SECONDS_PER_STEP1_SAMPLE_EPOCH = {"template": 1.5e-4, "linear": 0.6e-4}
+
+
+def counts(cell: Cell) -> dict[str, int]:
+    """What one replicate does."""
+    tests = sum(len(split_sponges(s)[1]) for s in cell.splits)
+    decoders = len(cell.m_values) + 3 + 2  # pretrained_M, frozen controls, two joint baselines
+    playbacks = tests * (decoders + 1) + 12  # + mean_demo per case, + one demonstration per sponge
+    return {
+        "decoder_trainings": decoders * len(cell.splits),
+        "playbacks": playbacks,
+        "lab_explorations": 12 + cell.probe_explorations + playbacks,
+        "demonstrations": 12,
+        "test_cases": tests,
+    }
+
+
+def estimate_seconds(cell: Cell, replicates: int, workers: int, pool_missing: int) -> dict[str, float]:
+    c = counts(cell)
+    lab_frames = c["lab_explorations"] * 500 + (c["demonstrations"] + c["playbacks"]) * 2100
+    step2 = c["decoder_trainings"] * cell.lfd_epochs * SECONDS_PER_STEP2_MODEL_EPOCH[cell.architecture]
+    step1 = (
+        sum(m * cell.pretrain_epochs_for(m) for m in cell.m_values) * SECONDS_PER_STEP1_SAMPLE_EPOCH[cell.architecture]
+    )
+    per = lab_frames * SECONDS_PER_LAB_FRAME + step2 + step1
+    parallel = max(1, min(workers, replicates))
+    pool = pool_missing * SECONDS_PER_POOL_EPISODE / max(1, workers)
+    return {"pool": pool, "per_replicate": per, "total": pool + per * replicates / parallel}
+
+
+def plan_text(cell: Cell, todo: list[int], done: int, workers: int, pool_missing: int) -> str:
+    step1 = f"{cell.pretrain_epochs} epochs" if cell.equal_steps is None else f"{cell.equal_steps} optimiser steps"
+    c = counts(cell)
+    est = estimate_seconds(cell, len(todo), workers, pool_missing)
+    lines = [
+        f"[experiment] configuration {cell.name!r}: sensor {cell.sensor}, contact variability "
+        f"{'on' if cell.contact_variability else 'off'}, demonstrator variability "
+        f"{'on' if cell.demonstrator_variability else 'off'}, architecture {cell.architecture} (hidden {cell.hidden_dim})",
+        f"[experiment] {done + len(todo)} replicates ({done} already done, {len(todo)} to run, {workers} at a time); "
+        f"each: step 1 on M in {list(cell.m_values)} of a {cell.pool_size}-exploration sim pool "
+        f"({step1}), "
+        f"{c['decoder_trainings']} step-2 trainings x {cell.lfd_epochs} epochs, 12 lab demonstrations, "
+        f"{cell.probe_explorations} probe explorations, {c['playbacks']} lab playbacks",
+        f"[experiment] estimated time: {_hms(est['total'])} (pool {_hms(est['pool'])}, "
+        f"{_hms(est['per_replicate'])} per replicate per worker)",
+    ]
+    return "\n".join(lines)
+
+
+def _hms(seconds: float) -> str:
+    seconds = round(seconds)
+    h, rem = divmod(seconds, 3600)
+    return f"{h} h {rem // 60:02d} min" if h else f"{rem // 60} min {rem % 60:02d} s"
+
+
+_POOL: np.ndarray | None = None  # the sim pool, inherited by forked workers (not pickled per task)
+
+
+def _replicate_task(task: tuple[Cell, int, str]) -> dict:
+    import signal
+
+    from hapticlog.study.lab_study import run_replicate
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the pool; finished files stay
+    cell, r, out = task
+    assert _POOL is not None
+    return run_replicate(cell, r, _POOL, Path(out), keep_profiles=(r == 0), say=lambda m: print(m, flush=True))
+
+
+def run_cell(
+    cell: Cell, out: Path, *, workers: int, say: Callable[[str], None] = print, replicates: int | None = None
+) -> dict:
+    """Run (or finish) the cell's replicates, then analyse and report. Returns results.json's content."""
+    global _POOL
+    from hapticlog.dataset.files import HAPTICLOG_META
+    from hapticlog.dataset.reader import HapticDataset
+    from hapticlog.study.lab_study import ensure_pool, load_replicates
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    _check_same_cell(cell, out)
+    n_rep = cell.replicates if replicates is None else replicates
+    done = load_replicates(out, n_rep)
+    todo = [r for r in range(n_rep) if r not in done]
+    pool_root = out / "data" / "pool"
+    have = HapticDataset.open(pool_root, "exploration").num_episodes if (pool_root / HAPTICLOG_META).exists() else 0
+    say(plan_text(cell, todo, len(done), workers, max(0, cell.pool_size - have)))
+    t0 = time.perf_counter()
+    _POOL = ensure_pool(cell, out, workers)
+    say(f"[experiment] sim pool of {len(_POOL)} explorations ready ({time.perf_counter() - t0:.0f} s)")
+    if todo:
+        tasks = [(cell, r, str(out)) for r in todo]
+        if workers <= 1 or len(todo) == 1:
+            results = map(_replicate_task, tasks)
+            _collect(results, done, todo, say, t0)
+        else:
+            ctx = multiprocessing.get_context("fork")
+            with ctx.Pool(min(workers, len(todo)), maxtasksperchild=1) as pool:
+                _collect(pool.imap_unordered(_replicate_task, tasks), done, todo, say, t0)
+    records = [done[r] for r in sorted(done)]
+    return report_cell(cell, out, records, seconds=time.perf_counter() - t0)
+
+
+def _collect(results, done: dict, todo: list[int], say, t0: float) -> None:
+    for k, rec in enumerate(results, 1):
+        done[rec["replicate"]] = rec
+        elapsed = time.perf_counter() - t0
+        eta = elapsed / k * (len(todo) - k)
+        fails = sum(c["failed"] for c in rec["cases"])
+        say(
+            f"[experiment] replicate {rec['replicate']} done ({k}/{len(todo)}; {fails} failed playbacks; "
+            f"{rec['timing_s'].get('total', 0):.0f} s); elapsed {_hms(elapsed)}, about {_hms(eta)} to go"
+        )
+
+
+def _check_same_cell(cell: Cell, out: Path) -> None:
+    path = out / "cell.json"
+    mine = cell.to_json()
+    if path.is_file():
+        theirs = json.loads(path.read_text())
+        theirs.pop("replicates", None)
+        if {k: v for k, v in mine.items() if k != "replicates"} != theirs:
+            raise HapticlogError(
+                f"{out} holds replicates of another configuration ({theirs.get('name')!r}); choose another --out"
+            )
+    else:
+        path.write_text(json.dumps({k: v for k, v in mine.items() if k != "replicates"}, indent=1) + "\n")
+
+
+def report_cell(cell: Cell, out: Path, records: list[dict], seconds: float) -> dict:
+    from hapticlog.study import lab_report
+    from hapticlog.study.statistics import analyse
+
+    if not records:
+        raise HapticlogError(f"{out} holds no finished replicate to analyse")
+    results = {"cell": cell.to_json(), **analyse(records, cell)}
+    results["timing_s"] = {
+        "this_run": round(seconds, 1),
+        "per_replicate": [rec["timing_s"] for rec in records],
+    }
+    results["per_replicate_cases"] = [rec["cases"] for rec in records]
+    results["probe_r2_per_replicate"] = [rec["probe_r2"] for rec in records]
+    res_dir = out / "results"
+    res_dir.mkdir(exist_ok=True)
+    (res_dir / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+    lab_report.write_all(results, res_dir, out / "replicates")
+    return results
