@@ -4,7 +4,7 @@ and the 12 cells of the sensitivity grid. `hapticlog experiment --config NAME` r
 `--config previous` is the earlier one-simulator study (hapticlog.study.pipeline).
 
 Every number here is the pre-registration's, as amended before any run (Amendment 1 in
-docs/preregistration.md: hidden width 32, step-2 epochs 1000); none is tuned to a result.
+docs/preregistration.md: hidden width 32, the paper's 10000 step-2 epochs); none is tuned to a result.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ class Cell:
     pretrain_batch_size: int = 32
     # None: the paper's epochs whatever M (primary); an int: that many optimiser steps for every M
     equal_steps: int | None = None
-    lfd_epochs: int = 1000
+    lfd_epochs: int = 10000  # the paper's (Amendment 1 keeps it)
     wipe_start: int = 300  # endpoints over wipe frames wipe_start..1999
     splits: tuple[str, ...] = tuple(SPLITS)  # the paper's four; fewer only for the smoke test
 

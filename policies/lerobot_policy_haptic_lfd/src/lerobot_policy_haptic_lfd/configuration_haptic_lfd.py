@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.configs.types import FeatureType, PolicyFeature
@@ -25,7 +26,7 @@ _ARCHITECTURES = ("linear", "template")
 # The two readings of the paper's "1 fully connected encoder layer, 1 sampling step, and 1 fully
 # connected decoder layer with ReLU" (docs/policy.md, docs/preregistration.md), as the config fields
 # each sets: `architecture_fields(name)`.
-ARCHITECTURE_PRESETS: dict[str, dict[str, object]] = {
+ARCHITECTURE_PRESETS: dict[str, dict[str, Any]] = {
     # no hidden layer: Linear(2400, 2L); ReLU on the reconstruction; dropout on the latent
     "linear": {"architecture": "linear", "vae_output_activation": "relu", "motion_output_activation": "identity"},
     # the VAE template: a hidden ReLU layer on each side, dropout on the decoders' hidden layer,
@@ -39,7 +40,7 @@ ARCHITECTURE_PRESETS: dict[str, dict[str, object]] = {
 }
 
 
-def architecture_fields(name: str) -> dict[str, object]:
+def architecture_fields(name: str) -> dict[str, Any]:
     """The config fields of a named architecture reading ("linear" or "template")."""
     if name not in ARCHITECTURE_PRESETS:
         raise HapticLfdError(f"architecture {name!r}: use one of {', '.join(ARCHITECTURE_PRESETS)}")
