@@ -31,15 +31,19 @@ def stock_dataset(tmp_path_factory):
     """The same 3 episodes written through LeRobot's own add_frame/save_episode."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    from hapticlog.dataset.labels import SPONGE_KEY, sponge_feature
+
     root = tmp_path_factory.mktemp("stock") / "ds"
-    ds = LeRobotDataset.create("local/stock", fps=100, features=FEATURES, root=root, use_videos=False)
-    for ep in _episodes(3):
+    features = {**FEATURES, SPONGE_KEY: sponge_feature(None)}  # the label column ours carry (no kind: foreign)
+    ds = LeRobotDataset.create("local/stock", fps=100, features=features, root=root, use_videos=False)
+    for i, ep in enumerate(_episodes(3)):
         for t in range(len(ep)):
             ds.add_frame(
                 {
                     "observation.force": ep.force[t],
                     "observation.state": ep.state[t],
                     "action": ep.action[t],
+                    SPONGE_KEY: np.float32(random_sponge(0, i).values),
                     "task": PHASES[ep.phase[t]],
                 }
             )
@@ -63,6 +67,7 @@ def test_lerobot_reads_our_dataset_with_identical_values(tmp_path, stock_dataset
             "observation.force",
             "observation.state",
             "action",
+            "observation.sponge",
             "timestamp",
             "frame_index",
             "episode_index",

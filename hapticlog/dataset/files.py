@@ -18,6 +18,11 @@ HAPTICLOG_META = "meta/hapticlog.json"
 SPONGES_META = "meta/sponges.jsonl"
 LOCK_PATH = "meta/.hapticlog.lock"
 KINDS = ("exploration", "demo", "replay")
+RESTORE = "restore it from a backup (nothing was changed)"
+
+
+def one_line(err: BaseException) -> str:
+    return " ".join(f"{err.__class__.__name__}: {err}".split())
 
 
 def a_dataset(kind: str) -> str:

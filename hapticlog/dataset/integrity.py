@@ -16,13 +16,16 @@ from typing import Any
 import numpy as np
 
 from hapticlog.dataset.files import (
+    RESTORE,
     SPONGES_META,
     WriterLock,
     atomic_write_text,
+    one_line,
     read_json,
     write_info,
     write_stats,
 )
+from hapticlog.dataset.labels import SPONGE_KEY, read_sponges, sponge_feature
 from hapticlog.dataset.lerobot_format import (
     CODEBASE_VERSION,
     DEFAULT_DATA_PATH,
@@ -34,14 +37,12 @@ from hapticlog.dataset.lerobot_format import (
     load_tasks,
     unflatten_dict,
 )
-from hapticlog.dataset.lerobot_recorded import lerobot_recorded_sponges
 from hapticlog.episode import (
     FEATURES,
     FPS,
     PHASES,
 )
 from hapticlog.errors import HapticlogError
-from hapticlog.sponges import Sponge
 
 # -- what the last commit references, checked against the files ---------------------------------
 
@@ -54,7 +55,6 @@ _EPISODE_COLUMNS = (
     "dataset_from_index",
     "dataset_to_index",
 )
-RESTORE = "restore it from a backup (nothing was changed)"
 
 
 def numbered_files(folder: Path) -> dict[tuple[int, int], Path]:
@@ -67,11 +67,22 @@ def numbered_files(folder: Path) -> dict[tuple[int, int], Path]:
     return dict(sorted(found.items()))
 
 
-def one_line(err: BaseException) -> str:
-    return " ".join(f"{err.__class__.__name__}: {err}".split())
+def _type_ok(got, want, lists_ok: bool) -> bool:
+    """`got` is `want`, or (`lists_ok`) a variable-size list of `want`'s fixed-size list values:
+    what LeRobot's merge and aggregate write (pandas keeps no list sizes)."""
+    import pyarrow as pa
+
+    if got == want:
+        return True
+    return (
+        lists_ok
+        and pa.types.is_fixed_size_list(want)
+        and (pa.types.is_list(got) or pa.types.is_large_list(got))
+        and got.value_type == want.value_type
+    )
 
 
-def _open_parquet(path: Path, columns: Mapping[str, Any]):
+def _open_parquet(path: Path, columns: Mapping[str, Any], lists_ok: bool = False):
     """A `pq.ParquetFile` with the named columns (and arrow types, where given), or one error."""
     import pyarrow.parquet as pq
 
@@ -83,7 +94,7 @@ def _open_parquet(path: Path, columns: Mapping[str, Any]):
     for name, arrow_type in columns.items():
         if name not in schema.names:
             raise HapticlogError(f"{path} has no {name!r} column; {RESTORE}")
-        if arrow_type is not None and schema.field(name).type != arrow_type:
+        if arrow_type is not None and not _type_ok(schema.field(name).type, arrow_type, lists_ok):
             raise HapticlogError(
                 f"{path}: column {name!r} is {schema.field(name).type}, expected {arrow_type}; {RESTORE}"
             )
@@ -139,7 +150,9 @@ def check_info(root: Path, info: dict, features: Mapping[str, dict], exact: bool
     got_features = info.get("features")
     if not isinstance(got_features, dict):
         raise HapticlogError(f"{path} is damaged: no features; {RESTORE}")
-    for key, spec in features.items():
+    # the label feature is optional: datasets written before labels travelled do not have it
+    optional = {SPONGE_KEY: sponge_feature(None)} if SPONGE_KEY in got_features else {}
+    for key, spec in {**features, **optional}.items():
         got = got_features.get(key)
         if not isinstance(got, dict):
             raise HapticlogError(f"{root} has no {key!r} feature (wrench and positions are required)")
@@ -148,7 +161,7 @@ def check_info(root: Path, info: dict, features: Mapping[str, dict], exact: bool
             raise HapticlogError(f"{root}: feature {key!r} has shape {shape!r}, expected {list(spec['shape'])}")
         if got.get("dtype") != spec["dtype"]:
             raise HapticlogError(f"{root}: feature {key!r} is {got.get('dtype')!r}, expected {spec['dtype']!r}")
-    extra = sorted(set(got_features) - set(features))
+    extra = sorted(set(got_features) - set(features) - set(optional))
     if exact and extra:
         raise HapticlogError(
             f"{root}: feature {extra[0]!r} is not in hapticlog's schema ({', '.join(features)}), so "
@@ -166,10 +179,11 @@ class _Commit:
     strays: list[Path]  # unreferenced files numbered among committed ones: not ours to remove
 
 
-def read_commit(root: Path, info: dict, data_columns: Mapping[str, Any]) -> _Commit:
+def read_commit(root: Path, info: dict, data_columns: Mapping[str, Any], lists_ok: bool = False) -> _Commit:
     """Check that meta/episodes and the data files hold exactly the episodes and frames info.json
     commits: episodes 0..N-1 once each, contiguous frame ranges adding up to total_frames, every
-    referenced data file present, readable, with `data_columns` and the frames it should hold."""
+    referenced data file present, readable, with `data_columns` and the frames it should hold
+    (`lists_ok`: the reader also takes a variable-size list column for a fixed-size one)."""
     total, frames = info["total_episodes"], info["total_frames"]
     rows: list[dict] = []
     committed_meta: dict[tuple[int, int], Path] = {}
@@ -234,7 +248,7 @@ def read_commit(root: Path, info: dict, data_columns: Mapping[str, Any]) -> _Com
             raise HapticlogError(
                 f"{root}/data/chunk-{chunk:03d}/file-{file:03d}.parquet (episodes {first}..{last}) is missing; {RESTORE}"
             )
-        pf = _open_parquet(data_path, data_columns)
+        pf = _open_parquet(data_path, data_columns, lists_ok)
         n = sum(r["length"] for r in group)
         ranges = {
             "frames": (pf.metadata.num_rows, n),
@@ -253,34 +267,6 @@ def read_commit(root: Path, info: dict, data_columns: Mapping[str, Any]) -> _Com
     past = [p for k, p in unreferenced if last_committed is None or k > last_committed]
     among = [p for k, p in unreferenced if p not in past]
     return _Commit(data_files, list(committed_meta.values()), past, among)
-
-
-def read_sponges(root: Path, total: int) -> tuple[list[dict], list[Sponge]]:
-    """The labels of episodes 0..total-1 from meta/sponges.jsonl, each checked."""
-    path = root / SPONGES_META
-    if not path.exists() and (recorded := lerobot_recorded_sponges(root, total)) is not None:
-        return recorded  # recorded by lerobot-record: the sponge is in the data (dataset.lerobot_recorded)
-    try:
-        lines = path.read_text().splitlines()
-    except OSError as err:
-        raise HapticlogError(f"{path} is missing or damaged ({one_line(err)}); {RESTORE}") from None
-    if len(lines) < total:
-        raise HapticlogError(f"{root}: {SPONGES_META} lists {len(lines)} sponges for {total} episodes; {RESTORE}")
-    records, sponges = [], []
-    for i, line in enumerate(lines[:total]):
-        try:
-            record = json.loads(line)
-            sponges.append(Sponge.from_json(record))
-        except ValueError as err:  # json.JSONDecodeError is one
-            raise HapticlogError(
-                f"{path} line {i + 1} (episode {i}): {' '.join(str(err).split())}; {RESTORE}"
-            ) from None
-        if record.get("episode_index", i) != i:
-            raise HapticlogError(
-                f"{path} line {i + 1} is labelled episode {record['episode_index']!r}, expected {i}; {RESTORE}"
-            )
-        records.append(record)
-    return records, sponges
 
 
 def _data_columns() -> dict[str, Any]:
@@ -303,7 +289,7 @@ def verify_for_append(root: str | Path) -> _Commit:
         )
     if info["total_episodes"] or (root / "meta/tasks.parquet").exists():
         read_task_names(root)
-    read_sponges(root, info["total_episodes"])
+    read_sponges(root, info)
     return commit
 
 
@@ -380,7 +366,7 @@ def _complete_commit(root: Path, info: dict, commit: _Commit) -> tuple[dict, _Co
             check_info(root, candidate, {**FEATURES, **DEFAULT_FEATURES}, exact=True)
             new = read_commit(root, candidate, data_columns)
             tasks = read_task_names(root)
-            read_sponges(root, total)
+            read_sponges(root, candidate)
             if new.strays or not {t for r in rows for t in r["tasks"]} <= set(tasks):
                 continue
             stats = aggregate_stats(_episode_stats(new.meta_files))
@@ -410,8 +396,8 @@ def repair_commit(root: Path, commit: _Commit) -> Repair:
         path.unlink()
         removed.append(path)
     sponges_path = root / SPONGES_META
-    lines = sponges_path.read_text().splitlines()
-    if len(lines) != total:
+    lines = sponges_path.read_text().splitlines() if sponges_path.exists() else []
+    if sponges_path.exists() and len(lines) != total:
         atomic_write_text(sponges_path, "".join(line + "\n" for line in lines[:total]))
         removed.append(sponges_path)
     stats_path = root / "meta/stats.json"

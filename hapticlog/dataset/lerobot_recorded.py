@@ -9,9 +9,8 @@ instead, with nothing converted or added to the folder:
 * meta/hapticlog.json absent: a dataset whose info.json names robot_type pybullet_iiwa or lab_iiwa
   and has `observation.sponge` is a `demo` dataset (what the hapticlog_demonstrator teleoperator
   records) -- `lerobot_recorded_meta`;
-* meta/sponges.jsonl absent: each episode's sponge is its `observation.sponge`, read from the
-  per-episode statistics LeRobot writes to meta/episodes (min and max must agree: one sponge per
-  episode), named after the grid sponge it equals -- `lerobot_recorded_sponges`.
+* meta/sponges.jsonl absent: each episode's sponge is its `observation.sponge`, as for every
+  hapticlog dataset (hapticlog.dataset.labels).
 """
 
 from __future__ import annotations
@@ -19,12 +18,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
+from hapticlog.dataset.labels import SPONGE_KEY, feature_kind
 
-from hapticlog.errors import HapticlogError
-from hapticlog.sponges import GRID, Sponge
-
-SPONGE_KEY = "observation.sponge"
 ROBOT_TYPES = ("pybullet_iiwa", "lab_iiwa")
 
 
@@ -38,7 +33,9 @@ def _info(root: Path) -> dict:
 
 def is_lerobot_recorded(root: str | Path) -> bool:
     info = _info(Path(root))
-    return info.get("robot_type") in ROBOT_TYPES and SPONGE_KEY in (info.get("features") or {})
+    # hapticlog's own datasets carry the label feature too, with their kind (dataset.labels)
+    features = info.get("features") or {}
+    return info.get("robot_type") in ROBOT_TYPES and SPONGE_KEY in features and feature_kind(info) is None
 
 
 def lerobot_recorded_meta(root: str | Path) -> dict | None:
@@ -51,45 +48,3 @@ def lerobot_recorded_meta(root: str | Path) -> dict | None:
         "format_version": 1,
         "recording": {"robot": _info(root)["robot_type"], "recorded_by": "lerobot-record"},
     }
-
-
-def _grid_name(values: np.ndarray) -> str | None:
-    # float32 in the dataset: equal to a grid sponge to float32 precision
-    for name, s in GRID.items():
-        if np.allclose(values, (s.stiffness, s.lateral_friction, s.spinning_friction), rtol=1e-6, atol=0):
-            return name
-    return None
-
-
-def lerobot_recorded_sponges(root: str | Path, total: int) -> tuple[list[dict], list[Sponge]] | None:
-    """(records, sponges) of episodes 0..total-1 from `observation.sponge`, or None if `root` is
-    not a lerobot-record recording of hapticlog's arm."""
-    import pyarrow.parquet as pq
-
-    root = Path(root)
-    if not is_lerobot_recorded(root):
-        return None
-    lo_col, hi_col = f"stats/{SPONGE_KEY}/min", f"stats/{SPONGE_KEY}/max"
-    by_episode: dict[int, tuple] = {}
-    for path in sorted((root / "meta/episodes").glob("chunk-*/file-*.parquet")):
-        table = pq.read_table(path, columns=["episode_index", lo_col, hi_col]).to_pylist()
-        for row in table:
-            by_episode[row["episode_index"]] = (np.asarray(row[lo_col], float), np.asarray(row[hi_col], float))
-    records, sponges = [], []
-    for i in range(total):
-        if i not in by_episode:
-            raise HapticlogError(f"{root}: meta/episodes has no {SPONGE_KEY} statistics for episode {i}")
-        lo, hi = by_episode[i]
-        if lo.shape != (3,) or not np.array_equal(lo, hi):
-            raise HapticlogError(
-                f"{root}: episode {i}'s {SPONGE_KEY} changes within the episode ({lo.tolist()} .. {hi.tolist()}); "
-                "record one sponge per episode"
-            )
-        try:
-            stiffness, lateral, spinning = map(float, lo)
-            sponge = Sponge(stiffness, lateral, spinning, name=_grid_name(lo))
-        except ValueError as err:
-            raise HapticlogError(f"{root}: episode {i}'s {SPONGE_KEY}: {err}") from None
-        records.append({"episode_index": i, **sponge.to_json()})
-        sponges.append(sponge)
-    return records, sponges

@@ -7,15 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hapticlog.dataset.files import HAPTICLOG_META, KINDS, a_dataset, read_json
-from hapticlog.dataset.integrity import (
-    RESTORE,
-    check_info,
-    one_line,
-    read_commit,
-    read_sponges,
-    read_task_names,
-)
+from hapticlog.dataset.files import FORMAT_VERSION, HAPTICLOG_META, KINDS, RESTORE, a_dataset, one_line, read_json
+from hapticlog.dataset.integrity import check_info, read_commit, read_task_names
+from hapticlog.dataset.labels import SPONGE_KEY, feature_kind, read_sponges
 from hapticlog.dataset.lerobot_recorded import lerobot_recorded_meta
 from hapticlog.episode import (
     ACTION_KEY,
@@ -37,6 +31,10 @@ def read_hapticlog_meta(root: str | Path) -> dict:
     if not (root / "meta/info.json").exists():
         raise HapticlogError(f"{root} is not a LeRobot dataset (no meta/info.json)")
     path = root / HAPTICLOG_META
+    carried = feature_kind(read_json(root / "meta/info.json"))  # the kind LeRobot's tools keep (dataset.labels)
+    if not path.exists() and carried in KINDS:
+        # meta/hapticlog.json dropped by LeRobot's tools (delete_episodes, split, merge, aggregate)
+        return {"kind": carried, "format_version": FORMAT_VERSION, "recording": {}}
     if not path.exists() and (recorded := lerobot_recorded_meta(root)) is not None:
         return recorded  # recorded by lerobot-record (hapticlog.dataset.lerobot_recorded)
     if not path.exists():
@@ -44,6 +42,11 @@ def read_hapticlog_meta(root: str | Path) -> dict:
     meta = read_json(path)
     if meta.get("kind") not in KINDS:
         raise HapticlogError(f"{path} names an unknown dataset kind {meta.get('kind')!r}")
+    if carried is not None and carried != meta["kind"]:
+        raise HapticlogError(
+            f"{path} says {a_dataset(meta['kind'])}, but the frames are {a_dataset(carried)} (meta/info.json, "
+            f"{SPONGE_KEY}): the file does not belong to this dataset; delete it to use the kind in the data"
+        )
     return meta
 
 
@@ -88,13 +91,13 @@ class HapticDataset:
             raise HapticlogError(f"{root} holds no episodes")
         columns = {key: pa.list_(pa.float32(), FEATURES[key]["shape"][0]) for key in _FLOAT_KEYS}
         columns |= dict.fromkeys(("episode_index", "frame_index", "task_index"), pa.int64())
-        commit = read_commit(root, info, columns)
+        commit = read_commit(root, info, columns, lists_ok=True)
         task_names = read_task_names(root)
         phase_of_task = np.array([PHASES.index(name) for name in task_names], dtype=np.int64)
         parts = [_read_frames(path, rows, list(columns), len(task_names)) for path, rows in commit.data_files.items()]
         cols = {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}
         cols["phase"] = phase_of_task[cols["task_index"]]
-        records, sponges = read_sponges(root, total)
+        records, sponges = read_sponges(root, info)
         return cls(root, hl_meta, info, cols, sponges, records)
 
     def _check_index(self, index: int) -> None:
@@ -144,6 +147,8 @@ _FLOAT_KEYS = (FORCE_KEY, STATE_KEY, ACTION_KEY)
 def _read_frames(path: Path, rows: list[dict], columns: list[str], num_tasks: int) -> dict[str, np.ndarray]:
     """One data file's frames as numpy, in (episode, frame) order, checked against its episodes'
     metadata rows: the episodes and frame numbers it should hold, finite values, known tasks."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
     try:
@@ -152,8 +157,14 @@ def _read_frames(path: Path, rows: list[dict], columns: list[str], num_tasks: in
         raise HapticlogError(f"{path} is damaged or truncated ({one_line(err)}); {RESTORE}") from None
     cols = {}
     for key in _FLOAT_KEYS:
-        flat = table.column(key).combine_chunks().flatten().to_numpy()
-        cols[key] = flat.reshape(-1, FEATURES[key]["shape"][0]).astype(np.float32, copy=False)
+        width = FEATURES[key]["shape"][0]
+        column = table.column(key).combine_chunks()
+        if not pa.types.is_fixed_size_list(column.type):  # a variable-size list (LeRobot's merge): check each row
+            lengths = pc.list_value_length(column).to_numpy(zero_copy_only=False)
+            if column.null_count or not np.all(lengths == width):
+                raise HapticlogError(f"{path}: {key} has rows that are not {width} values long; {RESTORE}")
+        flat = column.flatten().to_numpy()
+        cols[key] = flat.reshape(-1, width).astype(np.float32, copy=False)
     for key in ("episode_index", "frame_index", "task_index"):
         cols[key] = table.column(key).to_numpy()
     order = np.lexsort((cols["frame_index"], cols["episode_index"]))

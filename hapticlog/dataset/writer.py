@@ -52,10 +52,12 @@ from hapticlog.dataset.files import (
     write_stats,
 )
 from hapticlog.dataset.integrity import numbered_files, repair_commit, verify_for_append
+from hapticlog.dataset.labels import SPONGE_KEY, read_sponges, sponge_feature, sponge_values
 from hapticlog.dataset.lerobot_format import (
     DEFAULT_DATA_PATH,
     DEFAULT_EPISODES_PATH,
     DEFAULT_TASKS_PATH,
+    INFO_PATH,
     aggregate_stats,
     flatten_dict,
     hf_arrow_schema,
@@ -133,7 +135,8 @@ class HapticDatasetWriter:
         lock = None
         try:
             (staging / "meta").mkdir()
-            write_info(new_dataset_info(FPS, FEATURES, robot_type_of(recording)), staging)
+            features = {**FEATURES, SPONGE_KEY: sponge_feature(kind)}  # labels that travel (dataset.labels)
+            write_info(new_dataset_info(FPS, features, robot_type_of(recording)), staging)
             hl_meta = {"format_version": FORMAT_VERSION, "kind": kind, "recording": recording or {}}
             atomic_write_text(staging / HAPTICLOG_META, json.dumps(hl_meta, indent=2) + "\n")
             (staging / SPONGES_META).touch()
@@ -172,7 +175,7 @@ class HapticDatasetWriter:
     @classmethod
     def open_or_create(cls, root: str | Path, kind: str, **kwargs: Any) -> HapticDatasetWriter:
         root = Path(root)
-        if not (root / HAPTICLOG_META).exists():
+        if not (root / INFO_PATH).exists():
             try:
                 return cls.create(root, kind, **kwargs)
             except CreatedMeanwhile:
@@ -208,7 +211,7 @@ class HapticDatasetWriter:
         episode_rows: list[dict] = []
         episode_stats: list[dict] = []
         frame = first_frame
-        for offset, (ep, _, _) in enumerate(pending):
+        for offset, (ep, sponge, _) in enumerate(pending):
             n = len(ep)
             ep_index = first_episode + offset
             buffer = {
@@ -220,7 +223,9 @@ class HapticDatasetWriter:
                 "episode_index": np.full(n, ep_index, dtype=np.int64),
                 "index": np.arange(frame, frame + n, dtype=np.int64),
                 "task_index": phase_to_task[ep.phase],
+                SPONGE_KEY: sponge_values(sponge, n),  # a column only where the dataset has the feature
             }
+            buffer = {key: buffer[key] for key in columns}
             for key in columns:
                 columns[key].append(buffer[key])
             stats = episode_stats_fast(buffer)
@@ -252,7 +257,7 @@ class HapticDatasetWriter:
         # simply run again: files are replaced, not appended to, and in-memory state changes last.
         new_stats = aggregate_stats(([self.stats] if self.stats else []) + episode_stats)
         write_stats(new_stats, self.root)
-        committed = (self.root / SPONGES_META).read_text().splitlines()[:first_episode]
+        committed = self._committed_sponge_lines(first_episode)
         committed += [
             json.dumps({"episode_index": first_episode + offset, **sponge.to_json(), **(extra or {})})
             for offset, (_, sponge, extra) in enumerate(pending)
@@ -294,6 +299,15 @@ class HapticDatasetWriter:
             return 0
         chunk, file = max(keys)
         return chunk * self.info.chunks_size + file + 1
+
+    def _committed_sponge_lines(self, total: int) -> list[str]:
+        """The meta/sponges.jsonl lines of the committed episodes; rebuilt from the labels in the
+        data when the file is gone (a dataset LeRobot's tools rewrote)."""
+        path = self.root / SPONGES_META
+        if path.exists():
+            return path.read_text().splitlines()[:total]
+        records, _ = read_sponges(self.root, {**self.info.to_dict(), "total_episodes": total})
+        return [json.dumps(record) for record in records]
 
     def _register_tasks(self, phase_indices: Iterable[int]) -> None:
         import pyarrow.parquet as pq

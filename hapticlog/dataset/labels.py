@@ -1,0 +1,160 @@
+"""Sponge labels and the dataset kind, carried in the data so that LeRobot's tools keep them.
+
+LeRobot's `delete_episodes`, `split_dataset`, `merge_datasets` and `aggregate_datasets` (and
+`lerobot-edit-dataset`) rewrite a dataset from its features, frames, tasks and per-episode
+metadata; they drop every other file in `meta/`, hapticlog's `meta/sponges.jsonl` and
+`meta/hapticlog.json` included. So every dataset hapticlog writes also carries:
+
+* `observation.sponge` (3,) float32 (stiffness, lateral friction, spinning friction), constant
+  over each episode: the episode's sponge, moved with its frames by every tool (the same feature
+  lerobot-record writes from hapticlog's arms, hapticlog.dataset.lerobot_recorded). LeRobot's
+  per-episode statistics of it (meta/episodes, min == max) give each episode's label by its own
+  `episode_index`, without reading the frames.
+* the dataset kind in that feature's `info` (`{"hapticlog_kind": "demo"}`): info.json's features
+  are copied verbatim by every tool, and `aggregate_datasets` refuses to merge datasets whose
+  features differ, so an exploration and a demo dataset can never be merged into one.
+
+`meta/sponges.jsonl` stays as the record of each episode's extras (the demonstrator's seed, a
+replay's metrics, a bag's provenance) and of exact float64 values; when present, every line is
+checked against its episode's label in the data and a disagreement is refused (a stale file
+copied next to an edited dataset). When absent the labels in the data are used.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from hapticlog.dataset.files import RESTORE, SPONGES_META, one_line
+from hapticlog.errors import HapticlogError
+from hapticlog.sponges import GRID, SPONGE_NAMES, Sponge
+
+SPONGE_KEY = "observation.sponge"
+KIND_INFO_KEY = "hapticlog_kind"
+DROP_SPONGES = f"delete {SPONGES_META} to use the labels in the data"
+
+
+def sponge_feature(kind: str | None) -> dict:
+    """The `observation.sponge` feature spec of a new dataset of `kind`."""
+    spec: dict = {"dtype": "float32", "shape": (3,), "names": list(SPONGE_NAMES)}
+    if kind is not None:
+        spec["info"] = {KIND_INFO_KEY: kind}
+    return spec
+
+
+def feature_kind(info: dict) -> str | None:
+    """The kind recorded in info.json's `observation.sponge` feature, or None."""
+    spec = (info.get("features") or {}).get(SPONGE_KEY)
+    extra = spec.get("info") if isinstance(spec, dict) else None
+    kind = extra.get(KIND_INFO_KEY) if isinstance(extra, dict) else None
+    return kind if isinstance(kind, str) else None
+
+
+def sponge_values(sponge: Sponge, frames: int) -> np.ndarray:
+    """The (frames, 3) float32 `observation.sponge` column of one episode."""
+    return np.tile(np.asarray(sponge.values, dtype=np.float32), (frames, 1))
+
+
+def _grid_sponge(values: np.ndarray) -> Sponge | None:
+    # float32 in the dataset: equal to a grid sponge to float32 precision
+    for s in GRID.values():
+        if np.array_equal(values, np.asarray(s.values, dtype=np.float32).astype(float)):
+            return s
+    return None
+
+
+def data_sponges(root: Path, total: int) -> list[Sponge]:
+    """The sponges of episodes 0..total-1 from `observation.sponge`, found by each row's own
+    episode_index in LeRobot's per-episode statistics (min and max must agree: one sponge per
+    episode). A grid sponge comes back with its name and exact values, any other with its float32
+    values."""
+    import pyarrow.parquet as pq
+
+    lo_col, hi_col = f"stats/{SPONGE_KEY}/min", f"stats/{SPONGE_KEY}/max"
+    by_episode: dict[int, tuple] = {}
+    for path in sorted((root / "meta/episodes").glob("chunk-*/file-*.parquet")):
+        try:
+            rows = pq.read_table(path, columns=["episode_index", lo_col, hi_col]).to_pylist()
+        except Exception as err:  # pyarrow raises several types for a missing column or damaged file
+            raise HapticlogError(f"{path}: no {SPONGE_KEY} statistics ({one_line(err)}); {RESTORE}") from None
+        for row in rows:
+            by_episode[row["episode_index"]] = (np.asarray(row[lo_col], float), np.asarray(row[hi_col], float))
+    sponges = []
+    for i in range(total):
+        if i not in by_episode:
+            raise HapticlogError(f"{root}: meta/episodes has no {SPONGE_KEY} statistics for episode {i}; {RESTORE}")
+        lo, hi = by_episode[i]
+        if lo.shape != (3,) or not np.array_equal(lo, hi):
+            raise HapticlogError(
+                f"{root}: episode {i}'s {SPONGE_KEY} changes within the episode ({lo.tolist()} .. {hi.tolist()}); "
+                "record one sponge per episode"
+            )
+        sponge = _grid_sponge(lo)
+        if sponge is None:
+            try:
+                stiffness, lateral, spinning = map(float, lo)
+                sponge = Sponge(stiffness, lateral, spinning)
+            except ValueError as err:
+                raise HapticlogError(f"{root}: episode {i}'s {SPONGE_KEY}: {err}") from None
+        sponges.append(sponge)
+    return sponges
+
+
+def _jsonl_records(root: Path, total: int) -> list[tuple[dict, Sponge]]:
+    """The first `total` lines of meta/sponges.jsonl, each parsed and checked to name its episode;
+    lines past them must continue the numbering (an uncommitted commit's, removed by repair)."""
+    path = root / SPONGES_META
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as err:
+        raise HapticlogError(f"{path} is missing or damaged ({one_line(err)}); {RESTORE}") from None
+    if len(lines) < total:
+        raise HapticlogError(f"{root}: {SPONGES_META} lists {len(lines)} sponges for {total} episodes; {RESTORE}")
+    out = []
+    for i, line in enumerate(lines):
+        try:
+            record = json.loads(line)
+            sponge = Sponge.from_json(record) if i < total else None
+        except ValueError as err:  # json.JSONDecodeError is one
+            if i >= total:
+                break  # a torn line of an uncommitted commit
+            raise HapticlogError(
+                f"{path} line {i + 1} (episode {i}): {' '.join(str(err).split())}; {RESTORE}"
+            ) from None
+        label = record.get("episode_index") if isinstance(record, dict) else None
+        if label != i:
+            raise HapticlogError(f"{path} line {i + 1} is labelled episode {label!r}, expected {i}; {RESTORE}")
+        if sponge is not None:
+            out.append((record, sponge))
+    return out
+
+
+def read_sponges(root: Path, info: dict) -> tuple[list[dict], list[Sponge]]:
+    """(records, sponges) of the committed episodes, each label checked against its episode.
+
+    With `observation.sponge` in the data, that is the label; a meta/sponges.jsonl line must name
+    the same episode and the same sponge (to float32 precision), else one line refuses it.
+    Without it (datasets written before labels travelled), meta/sponges.jsonl is the label."""
+    total = info["total_episodes"]
+    in_data = SPONGE_KEY in (info.get("features") or {})
+    if in_data:
+        sponges = data_sponges(root, total)
+        if not (root / SPONGES_META).exists():
+            return [{"episode_index": i, **s.to_json()} for i, s in enumerate(sponges)], sponges
+    records = _jsonl_records(root, total)
+    if in_data:
+        for i, ((_, listed), carried) in enumerate(zip(records, sponges, strict=True)):
+            if not np.array_equal(np.asarray(listed.values, np.float32), np.asarray(carried.values, np.float32)):
+                raise HapticlogError(
+                    f"{root / SPONGES_META} line {i + 1} labels episode {i} {_label(listed)}, but the episode's "
+                    f"{SPONGE_KEY} is {_label(carried)}: the file does not belong to these episodes (a dataset "
+                    f"edited by another tool?); {DROP_SPONGES}"
+                )
+    return [r for r, _ in records], [s for _, s in records]
+
+
+def _label(sponge: Sponge) -> str:
+    values = ", ".join(f"{v:g}" for v in sponge.values)
+    return f"{sponge.name} ({values})" if sponge.name else f"({values})"

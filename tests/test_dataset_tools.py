@@ -1,0 +1,152 @@
+"""Labels that travel: LeRobot's own dataset tools (delete_episodes, split_dataset, merge_datasets,
+aggregate_datasets) on a hapticlog dataset, then hapticlog reading, training and viewing the result
+with every episode's sponge label checked against the frames it came with; and `hapticlog dataset
+merge|select|info`."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from hapticlog.cli import app
+from hapticlog.dataset.reader import HapticDataset
+from hapticlog.dataset.writer import write_dataset
+from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, PHASES, Episode, exploration_phases
+from hapticlog.errors import HapticlogError
+from hapticlog.sponges import GRID, Sponge
+
+SPONGES = [GRID["k1-f1"], GRID["k2-f2"], GRID["k3-f3"], Sponge(321.5, 2.25, 0.7)]
+
+
+def _demo(sponge: Sponge) -> Episode:
+    """A demonstration whose first frame names its sponge: fz is the stiffness, x the friction,
+    so a label that got separated from its frames is caught by comparing the two."""
+    rng = np.random.default_rng(round(sponge.stiffness))
+    force = rng.normal(size=(DEMO_FRAMES, 6))
+    force[0, 2] = sponge.stiffness
+    state = rng.uniform(0.0, 0.5, size=(DEMO_FRAMES, 3))
+    state[0, 0] = sponge.lateral_friction
+    phase = np.concatenate([exploration_phases(), np.full(DEMO_FRAMES - EXPLORATION_FRAMES, PHASES.index("wipe"))])
+    return Episode(force, state, state + 0.001, phase)
+
+
+def _check_labels(root, n: int | None = None) -> HapticDataset:
+    """Every episode's label is the sponge its frames were recorded with."""
+    ds = HapticDataset.open(root)
+    assert ds.kind == "demo"
+    if n is not None:
+        assert ds.num_episodes == n
+    for i, sponge in enumerate(ds.sponges):
+        ep = ds.episode(i)
+        assert np.float32(sponge.stiffness) == ep.force[0, 2], (root, i, sponge)
+        assert np.float32(sponge.lateral_friction) == ep.state[0, 0], (root, i, sponge)
+        truth = next(s for s in SPONGES if np.float32(s.stiffness) == ep.force[0, 2])
+        assert sponge.name == truth.name
+        np.testing.assert_allclose(sponge.values, truth.values, rtol=1e-7)
+    return ds
+
+
+def _lfd(demos, sponges: str) -> list[str]:
+    return ["train", "lfd", "--demos", str(demos), "--train-sponges", sponges, "--no-pretrain"]
+
+
+@pytest.fixture(scope="module")
+def lerobot_tools():
+    from lerobot.datasets import LeRobotDataset
+    from lerobot.datasets.aggregate import aggregate_datasets
+    from lerobot.datasets.dataset_tools import delete_episodes, merge_datasets, split_dataset
+
+    def load(root):
+        return LeRobotDataset("local/x", root=root)
+
+    return load, delete_episodes, split_dataset, merge_datasets, aggregate_datasets
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    root = tmp_path_factory.mktemp("tools") / "demos"
+    write_dataset(root, "demo", [_demo(s) for s in SPONGES], SPONGES, extra_meta={"robot": "pybullet_iiwa"})
+    return root
+
+
+def test_labels_survive_every_lerobot_tool(lerobot_tools, demos, tmp_path):
+    load, delete_episodes, split_dataset, merge_datasets, aggregate_datasets = lerobot_tools
+    src = load(demos)
+
+    deleted = tmp_path / "deleted"
+    delete_episodes(src, [0], output_dir=deleted, repo_id="local/deleted")
+    assert not (deleted / "meta/sponges.jsonl").exists() and not (deleted / "meta/hapticlog.json").exists()
+    ds = _check_labels(deleted, 3)
+    assert [s.name for s in ds.sponges] == ["k2-f2", "k3-f3", None]
+
+    parts = split_dataset(src, {"a": [0, 3], "b": [1, 2]}, output_dir=tmp_path / "split")
+    a, b = (_check_labels(parts[k].root, 2) for k in ("a", "b"))
+    assert [s.name for s in a.sponges] == ["k1-f1", None]
+    assert [s.name for s in b.sponges] == ["k2-f2", "k3-f3"]
+
+    merged = tmp_path / "merged"
+    merge_datasets([parts["b"], parts["a"]], output_repo_id="local/merged", output_dir=merged)
+    assert [s.name for s in _check_labels(merged, 4).sponges] == ["k2-f2", "k3-f3", "k1-f1", None]
+
+    aggregated = tmp_path / "aggregated"
+    aggregate_datasets(["local/d", "local/s"], "local/agg", roots=[deleted, demos], aggr_root=aggregated)
+    got = _check_labels(aggregated, 7)
+    assert [s.name for s in got.sponges] == ["k2-f2", "k3-f3", None, "k1-f1", "k2-f2", "k3-f3", None]
+
+
+def test_a_stale_label_file_next_to_an_edited_dataset_is_refused(lerobot_tools, demos, tmp_path):
+    """The issue's case: delete episode 0 with LeRobot, copy hapticlog's meta files back by hand:
+    the first line (k1-f1) no longer belongs to episode 0 (k2-f2), and that is said, not trained on."""
+    load, delete_episodes, *_ = lerobot_tools
+    deleted = tmp_path / "deleted"
+    delete_episodes(load(demos), [0], output_dir=deleted, repo_id="local/deleted")
+    for name in ("sponges.jsonl", "hapticlog.json"):
+        shutil.copy(demos / "meta" / name, deleted / "meta" / name)
+    with pytest.raises(HapticlogError, match=r"line 1 labels episode 0 k1-f1 .* is k2-f2 .* delete meta/sponges.jsonl"):
+        HapticDataset.open(deleted)
+    result = CliRunner().invoke(
+        app,
+        [*_lfd(deleted, "k1-f1"), "--out", "x"],
+    )
+    assert isinstance(result.exception, HapticlogError)
+    (deleted / "meta/sponges.jsonl").unlink()
+    assert [s.name for s in _check_labels(deleted, 3).sponges] == ["k2-f2", "k3-f3", None]
+
+
+def test_hapticlog_trains_views_and_appends_to_a_lerobot_edited_dataset(lerobot_tools, demos, tmp_path):
+    from hapticlog.dataset.writer import HapticDatasetWriter
+
+    load, delete_episodes, *_ = lerobot_tools
+    deleted = tmp_path / "deleted"
+    delete_episodes(load(demos), [0], output_dir=deleted, repo_id="local/deleted")
+    runner = CliRunner()
+    out = tmp_path / "ckpt"
+    result = runner.invoke(
+        app,
+        [*_lfd(deleted, "k2-f2"), "--epochs", "1", "--out", str(out)],
+    )
+    assert result.exit_code == 0, result.output
+    assert "on 1 demonstrations (k2-f2)" in result.output
+    result = runner.invoke(
+        app,
+        [*_lfd(deleted, "k1-f1"), "--out", str(tmp_path / "c2")],
+    )
+    assert isinstance(result.exception, HapticlogError) and "no demonstration episode for sponge k1-f1" in str(
+        result.exception
+    )
+    rrd = tmp_path / "ep.rrd"
+    result = runner.invoke(app, ["view", str(deleted), "--episode", "1", "--rrd", str(rrd)])
+    assert result.exit_code == 0, result.output
+    assert rrd.stat().st_size > 10_000
+    # appending: the labels of the episodes LeRobot rewrote are kept, the new one is added
+    with HapticDatasetWriter.open(deleted, "demo") as w:
+        w.add_episode(_demo(GRID["k1-f1"]), GRID["k1-f1"])
+    ds = _check_labels(deleted, 4)
+    assert [s.name for s in ds.sponges] == ["k2-f2", "k3-f3", None, "k1-f1"]
+    lines = [json.loads(line) for line in (deleted / "meta/sponges.jsonl").read_text().splitlines()]
+    assert [line["episode_index"] for line in lines] == [0, 1, 2, 3]
+    load(deleted)  # and LeRobot still reads it as its own
