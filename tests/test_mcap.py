@@ -18,7 +18,7 @@ from hapticlog.mcap.decode import fast_decode, stamp_ns
 from hapticlog.mcap.messages import FRAME_NS, POSE_MSGDEF, POSE_TYPE, WRENCH_MSGDEF, WRENCH_TYPE
 from hapticlog.mcap.read import read_bag
 from hapticlog.mcap.resample import Resampled, resample
-from hapticlog.mcap.ros_topics import DEFAULT_COMMAND_TOPIC, PHASE_TOPIC
+from hapticlog.mcap.ros_topics import DEFAULT_COMMAND_TOPIC, NO_COMMAND_TOPIC, PHASE_TOPIC
 from hapticlog.mcap.split import BagImport, bag_to_episode, convert_bag, split_frames
 from hapticlog.mcap.write import episode_to_bag
 
@@ -197,7 +197,7 @@ def test_rosbags_written_bag_imports_as_the_source_episode(demo_bag, demo_import
 
 
 def test_split_flags_and_default_action(demo_bag, demo_resampled, demo_import):
-    res = convert_bag(demo_bag, WRENCH, POSE, explore_start=0.2, demo_start=4.5)
+    res = convert_bag(demo_bag, WRENCH, POSE, command_topic=NO_COMMAND_TOPIC, explore_start=0.2, demo_start=4.5)
     assert res.meta["explore_start_frame"] == 20 and res.meta["wipe_start_frame"] == 450
     full = demo_resampled
     np.testing.assert_array_equal(res.episode.force[:400], full.force[20:420].astype(np.float32))

@@ -19,6 +19,7 @@ from hapticlog.mcap.ros_topics import (
     DEFAULT_MAX_GAP_S,
     DEFAULT_POSE_TOPIC,
     DEFAULT_WRENCH_TOPIC,
+    NO_COMMAND_TOPIC,
     PHASE_TOPIC,
 )
 
@@ -53,10 +54,11 @@ def _export_group() -> None:
 def import_mcap(
     file: Path = typer.Argument(..., help="A ROS 2 bag: an .mcap file or a rosbag2 directory of .mcap files."),
     root: Path = typer.Option(..., "--root", help="Dataset directory; created if absent, appended to if present."),
-    sponge: str = typer.Option(
-        ...,
+    sponge: str | None = typer.Option(
+        None,
         "--sponge",
-        help="The sponge used: a grid name (k2-f1) or k=300:mu=1.5[:spin=0.4] (a label, never an input).",
+        help="The sponge used: a grid name (k2-f1) or k=300:mu=1.5[:spin=0.4] (a label, never an input); "
+        "default: the one in the bag's hapticlog metadata (`export mcap` writes it).",
     ),
     wrench_topic: str = typer.Option(
         DEFAULT_WRENCH_TOPIC, "--wrench-topic", help="geometry_msgs/msg/WrenchStamped topic."
@@ -67,7 +69,11 @@ def import_mcap(
     command_topic: str | None = typer.Option(
         None,
         "--command-topic",
-        help="PoseStamped commanded pose topic; without it action[t] = measured position at t+1.",
+        help=f"PoseStamped commanded pose topic (default: {DEFAULT_COMMAND_TOPIC} when the bag has it; "
+        "without one, action[t] = measured position at t+1).",
+    ),
+    no_command_topic: bool = typer.Option(
+        False, "--no-command-topic", help="Read no command topic: action[t] = measured position at t+1."
     ),
     kind: str = typer.Option(
         "auto", "--kind", help="demo | exploration | auto (the existing dataset's kind, else demo if long enough)."
@@ -100,13 +106,16 @@ def import_mcap(
 ) -> None:
     """Convert one ROS 2 MCAP bag into an episode and append it to a hapticlog dataset."""
     from hapticlog.mcap.messages import KINDS
+
+    if no_command_topic and command_topic is not None:
+        raise HapticlogError("give either --command-topic or --no-command-topic, not both")
     from hapticlog.mcap.split import convert_bag
 
     if kind not in KINDS:
         raise HapticlogError(f"unknown --kind {kind!r}; expected demo, exploration or auto")
     from hapticlog.sponges import parse_one_sponge
 
-    the_sponge = parse_one_sponge(sponge)
+    the_sponge = parse_one_sponge(sponge) if sponge is not None else None
     from hapticlog.dataset.files import HAPTICLOG_META, a_dataset
     from hapticlog.dataset.reader import read_hapticlog_meta
     from hapticlog.dataset.writer import HapticDatasetWriter
@@ -127,7 +136,7 @@ def import_mcap(
         file,
         wrench_topic,
         pose_topic,
-        command_topic=command_topic,
+        command_topic=NO_COMMAND_TOPIC if no_command_topic else command_topic,
         phase_topic=None if ignore_phase_topic else phase_topic,
         kind=kind,
         explore_start=explore_start,
@@ -138,6 +147,10 @@ def import_mcap(
         max_gap=max_gap,
         recover=recover,
     )
+    if the_sponge is None:
+        if result.sponge is None:
+            raise HapticlogError(f"{file} names no sponge (no hapticlog metadata): pass --sponge")
+        the_sponge = result.sponge
     for note in result.notes:
         typer.echo(f"note: {note}", err=True)
     recording = {"source": "mcap", **{k: v for k, v in result.meta.items() if k.endswith("_topic")}}
@@ -177,7 +190,7 @@ def export_mcap(
     if start is not None:  # None: episode_to_bag stamps from now
         check_start_ns(start, len(ep))
     sponge = dataset.sponges[episode]
-    meta = {"dataset": str(root), "kind": dataset.kind, "episode": str(episode), "sponge": str(sponge.to_json())}
+    meta = {"dataset": str(root), "kind": dataset.kind, "episode": episode, "sponge": sponge.to_json()}
     episode_to_bag(
         ep,
         out,

@@ -45,6 +45,7 @@ class RawStreams:
     topics: dict[str, str]
     notes: list[str]
     recovered: bool = False
+    metadata: dict[str, dict[str, str]] = dataclasses.field(default_factory=dict)  # MCAP metadata records
 
 
 def refuse_above(stream: Stream, columns: slice, limit: float, what: str, unit: str, why: str) -> None:

@@ -20,6 +20,7 @@ from hapticlog.mcap.messages import (
     WRENCH_TYPE,
 )
 from hapticlog.mcap.ros_topics import (
+    DEFAULT_COMMAND_TOPIC,
     DEFAULT_POSE_TOPIC,
     DEFAULT_WRENCH_TOPIC,
     PHASE_TOPIC,
@@ -38,7 +39,7 @@ def _bag_files(path: Path) -> list[Path]:
     return [path]
 
 
-def _read_records(path: Path, recover: bool, notes: list[str]) -> tuple[dict, dict, list, bool]:
+def _read_records(path: Path, recover: bool, notes: list[str], metadata: dict) -> tuple[dict, dict, list, bool]:
     """Schemas, channels and raw message records of one MCAP file, read linearly with CRC checks.
 
     The mcap library reads the stream record by record, so the records before a truncation or
@@ -46,7 +47,7 @@ def _read_records(path: Path, recover: bool, notes: list[str]) -> tuple[dict, di
     its decompression). With `recover` those are kept (with a note); without, the file is refused.
     """
     from mcap.exceptions import InvalidMagic
-    from mcap.records import Channel, Message, Schema
+    from mcap.records import Channel, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader
 
     schemas: dict[int, Schema] = {}
@@ -66,6 +67,8 @@ def _read_records(path: Path, recover: bool, notes: list[str]) -> tuple[dict, di
                     channels[record.id] = record
                 elif isinstance(record, Schema):
                     schemas[record.id] = record
+                elif isinstance(record, Metadata):
+                    metadata[record.name] = dict(record.metadata)
         except InvalidMagic:
             if not messages and not channels:
                 raise HapticlogError(f"{path} is not an MCAP file (bad magic bytes)") from None
@@ -119,8 +122,9 @@ def read_bag(
     channels: dict = {}
     messages: list = []
     recovered = False
+    metadata: dict[str, dict[str, str]] = {}
     for i, file in enumerate(_bag_files(path)):
-        s, c, m, r = _read_records(file, recover, notes)
+        s, c, m, r = _read_records(file, recover, notes, metadata)
         # channel and schema ids are per file: renumber them so split bags can be merged
         sid = {k: (i, k) for k in s}
         schemas.update({(i, k): v for k, v in s.items()})
@@ -138,6 +142,14 @@ def read_bag(
             listed += f" (the file is damaged; only the {len(messages)} messages before the damage were read)"
         return listed
 
+    if (  # None: the default topic when the bag has it; "" (NO_COMMAND_TOPIC): none
+        command_topic is None
+        and DEFAULT_COMMAND_TOPIC not in (wrench_topic, pose_topic)
+        and _type_matches(topics.get(DEFAULT_COMMAND_TOPIC, ""), POSE_TYPE)
+    ):
+        # the topic `export mcap` writes the commands to: read it rather than guess them
+        command_topic = DEFAULT_COMMAND_TOPIC
+        notes.append(f"read the commanded positions from {DEFAULT_COMMAND_TOPIC} (the bag has it)")
     wanted = {wrench_topic: WRENCH_TYPE, pose_topic: POSE_TYPE}
     if command_topic:
         wanted[command_topic] = POSE_TYPE
@@ -243,4 +255,4 @@ def read_bag(
             marks.append((int(log_time), name))
         marks.sort(key=lambda m: m[0])
 
-    return RawStreams(wrench, pose, command, marks, topics, notes, recovered)
+    return RawStreams(wrench, pose, command, marks, topics, notes, recovered, metadata)

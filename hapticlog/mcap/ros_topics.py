@@ -6,6 +6,7 @@ hapticlog.mcap uses the same names."""
 DEFAULT_WRENCH_TOPIC = "/ft_sensor/wrench"
 DEFAULT_POSE_TOPIC = "/ee_pose"
 DEFAULT_COMMAND_TOPIC = "/ee_pose_command"
+NO_COMMAND_TOPIC = ""  # as a command topic: do not read one, even when the bag has the default
 PHASE_TOPIC = "/hapticlog/phase"
 DEFAULT_FRAME_ID = "world"
 DEFAULT_CONTACT_THRESHOLD_N = 1.0

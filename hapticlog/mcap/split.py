@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -35,6 +36,7 @@ from hapticlog.mcap.ros_topics import (
     DEFAULT_WRENCH_TOPIC,
     PHASE_TOPIC,
 )
+from hapticlog.sponges import Sponge
 
 
 @dataclasses.dataclass
@@ -43,6 +45,21 @@ class BagImport:
     kind: str  # "exploration" or "demo"
     notes: list[str]
     meta: dict  # where the frames came from (file, topics, frames, grid start, split)
+    sponge: Sponge | None = None  # the label `export mcap` wrote into the bag's metadata, if any
+
+
+def bag_sponge(metadata: dict[str, dict[str, str]], path: str | Path) -> Sponge | None:
+    """The sponge in the bag's `hapticlog` metadata record (JSON, as `export mcap` writes it)."""
+    text = metadata.get("hapticlog", {}).get("sponge")
+    if text is None:
+        return None
+    try:
+        return Sponge.from_json(json.loads(text))
+    except ValueError as err:  # json.JSONDecodeError is one
+        raise HapticlogError(
+            f"{path}: the sponge in its hapticlog metadata ({text[:80]!r}) is not a sponge record ({err}); "
+            "pass --sponge"
+        ) from None
 
 
 def _frame_at(seconds: float, flag: str, n: int) -> int:
@@ -203,14 +220,14 @@ def convert_bag(
         "source_file": Path(path).name,
         "wrench_topic": wrench_topic,
         "pose_topic": pose_topic,
-        "command_topic": command_topic,
+        "command_topic": raw.command.topic if raw.command is not None else None,
         "wrench_frame_id": raw.wrench.frame_id,
         "pose_frame_id": raw.pose.frame_id,
         "grid_start_ns": res.t0_ns,
         "recovered_truncated_file": raw.recovered,
         **split,
     }
-    return BagImport(episode, kind, raw.notes + res.notes + split_notes, meta)
+    return BagImport(episode, kind, raw.notes + res.notes + split_notes, meta, bag_sponge(raw.metadata, path))
 
 
 def bag_to_episode(

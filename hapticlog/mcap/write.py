@@ -4,7 +4,9 @@ phase as a `std_msgs/msg/String` on `/hapticlog/phase` at each change.\n"""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -49,6 +51,39 @@ def _pose(t_ns: int, frame_id: str, p: np.ndarray) -> dict:
     }
 
 
+def offered_qos_profiles() -> str:
+    """The `offered_qos_profiles` channel metadata the MCAP ros2 profile requires, as rosbag2
+    writes it (rosbags' own YAML dump): one publisher with ROS 2's default QoS (reliable,
+    volatile, keep last 10, no deadline, lifespan or lease: rosbag2's "infinite" durations)."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+    from rosbags.rosbag2.metadata import dump_qos_v8
+
+    infinite = QosTime(9223372036, 854775807)
+    qos = Qos(
+        QosHistory.KEEP_LAST,
+        10,
+        QosReliability.RELIABLE,
+        QosDurability.VOLATILE,
+        infinite,
+        infinite,
+        QosLiveliness.AUTOMATIC,
+        infinite,
+        False,
+    )
+    return dump_qos_v8([qos])
+
+
+def _register_channels(writer, schemas: dict[str, Any]) -> None:
+    """Register each topic's channel with its QoS metadata before the first message:
+    mcap_ros2's Writer registers channels on first use without metadata and has no argument for
+    it, so its channel table (`_channel_ids`, topic -> id) is filled here the way it fills it."""
+    qos = offered_qos_profiles()
+    for topic, schema in schemas.items():
+        writer._channel_ids[topic] = writer._writer.register_channel(
+            topic=topic, message_encoding="cdr", schema_id=schema.id, metadata={"offered_qos_profiles": qos}
+        )
+
+
 def check_start_ns(start_ns, frames: int) -> None:
     """Refuse a start stamp that is not a positive integer or puts the last frame past what a
     ROS 2 stamp can hold (int32 seconds: 2038-01-19)."""
@@ -74,7 +109,7 @@ def episode_to_bag(
     command_topic: str | None = DEFAULT_COMMAND_TOPIC,
     phase_topic: str | None = PHASE_TOPIC,
     start_time_ns: int | None = None,
-    metadata: dict[str, str] | None = None,
+    metadata: dict[str, Any] | None = None,
     overwrite: bool = False,
     chunk_size: int = 1024 * 1024,
 ) -> Path:
@@ -108,10 +143,22 @@ def episode_to_bag(
             wrench_schema = writer.register_msgdef(WRENCH_TYPE, WRENCH_MSGDEF)
             pose_schema = writer.register_msgdef(POSE_TYPE, POSE_MSGDEF)
             string_schema = writer.register_msgdef(STRING_TYPE, STRING_MSGDEF) if phase_topic else None
-            writer.add_metadata(
-                "hapticlog",
-                {"fps": str(FPS), "frames": str(len(episode)), "frame_id": frame_id, **(metadata or {})},
+            _register_channels(
+                writer,
+                {
+                    t: sch
+                    for t, sch in (
+                        (phase_topic, string_schema),
+                        (wrench_topic, wrench_schema),
+                        (pose_topic, pose_schema),
+                        (command_topic, pose_schema),
+                    )
+                    if t
+                },
             )
+            # every value JSON text (MCAP metadata maps strings to strings): numbers, names, records
+            values = {"fps": FPS, "frames": len(episode), "frame_id": frame_id, **(metadata or {})}
+            writer.add_metadata("hapticlog", {k: json.dumps(v) for k, v in values.items()})
             force = episode.force.astype(np.float64)
             state = episode.state.astype(np.float64)
             action = episode.action.astype(np.float64)
