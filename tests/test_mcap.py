@@ -554,7 +554,7 @@ def test_fast_cdr_path_matches_the_generic_decoder():
 def test_frame_ids_must_agree_or_be_given(tmp_path):
     recs, _ = synthetic_records(5.0, wrench_frame="ft_sensor")
     bag = write_rosbag(tmp_path / "frames", recs)
-    with pytest.raises(HapticlogError, match="'ft_sensor' and the pose frame_id 'world' differ"):
+    with pytest.raises(HapticlogError, match=r"'ft_sensor' and the pose in 'world'.*pass --sensor-to-tool"):
         convert_bag(bag, WRENCH, POSE)
     res = convert_bag(bag, WRENCH, POSE, wrench_frame="ft_sensor", pose_frame="world")
     assert res.meta["wrench_frame_id"] == "ft_sensor"

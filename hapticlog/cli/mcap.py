@@ -97,6 +97,12 @@ def import_mcap(
     ),
     wrench_frame: str | None = typer.Option(None, "--wrench-frame", help="Expected frame_id of the wrench topic."),
     pose_frame: str | None = typer.Option(None, "--pose-frame", help="Expected frame_id of the pose topic."),
+    sensor_to_tool: str | None = typer.Option(
+        None,
+        "--sensor-to-tool",
+        help="The F/T sensor's mount on the tool, x,y,z,qx,qy,qz,qw (m, unit quaternion), used when the bag's "
+        "/tf_static has no transform to the wrench's frame: the wrench is rotated into world axes with it.",
+    ),
     max_gap: float = typer.Option(
         DEFAULT_MAX_GAP_S, "--max-gap", help="Longest tolerated gap between messages of a topic, s."
     ),
@@ -146,6 +152,7 @@ def import_mcap(
         pose_frame=pose_frame,
         max_gap=max_gap,
         recover=recover,
+        sensor_to_tool=sensor_to_tool,
     )
     if the_sponge is None:
         if result.sponge is None:

@@ -46,6 +46,8 @@ class RawStreams:
     notes: list[str]
     recovered: bool = False
     metadata: dict[str, dict[str, str]] = dataclasses.field(default_factory=dict)  # MCAP metadata records
+    orientation: Stream | None = None  # the pose topic's orientation quaternions (x, y, z, w)
+    tf_static: list[tuple[str, str, tuple, tuple]] = dataclasses.field(default_factory=list)  # parent, child, xyz, quat
 
 
 def refuse_above(stream: Stream, columns: slice, limit: float, what: str, unit: str, why: str) -> None:

@@ -10,6 +10,7 @@ from hapticlog.episode import (
 WRENCH_TYPE = "geometry_msgs/msg/WrenchStamped"
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
 STRING_TYPE = "std_msgs/msg/String"
+TF_TYPE = "tf2_msgs/msg/TFMessage"
 
 FRAME_NS = 1_000_000_000 // FPS  # 10 ms
 MAX_POSITION_M = 10.0

@@ -17,6 +17,7 @@ from hapticlog.mcap.messages import (
     MAX_TORQUE_NM,
     POSE_TYPE,
     STRING_TYPE,
+    TF_TYPE,
     WRENCH_TYPE,
 )
 from hapticlog.mcap.ros_topics import (
@@ -24,6 +25,7 @@ from hapticlog.mcap.ros_topics import (
     DEFAULT_POSE_TOPIC,
     DEFAULT_WRENCH_TOPIC,
     PHASE_TOPIC,
+    TF_STATIC_TOPIC,
 )
 
 
@@ -167,6 +169,9 @@ def read_bag(
         phase = None
     if phase is not None:
         wanted[phase] = STRING_TYPE
+    tf_static = TF_STATIC_TOPIC in topics and _type_matches(topics[TF_STATIC_TOPIC], TF_TYPE)
+    if tf_static and TF_STATIC_TOPIC not in wanted:
+        wanted[TF_STATIC_TOPIC] = TF_TYPE
 
     factory = DecoderFactory()
     decoders = {}
@@ -219,8 +224,26 @@ def read_bag(
         p = m.pose.position
         return [p.x, p.y, p.z]
 
+    def orientation_values(m) -> Sequence[float]:
+        if isinstance(m, FlatMessage):
+            return m.floats[3:7]
+        q = m.pose.orientation
+        return [q.x, q.y, q.z, q.w]
+
     wrench = make_stream(wrench_topic, rows[wrench_topic], wrench_values, 6, notes, recovered)
     pose = make_stream(pose_topic, rows[pose_topic], pose_values, 3, notes, recovered)
+    # the tool orientation, for a wrench in a sensor frame (hapticlog.mcap.frames); notes said once
+    orientation = make_stream(pose_topic, rows[pose_topic], orientation_values, 4, [], recovered)
+    transforms = [
+        (
+            str(tf.header.frame_id),
+            str(tf.child_frame_id),
+            (tf.transform.translation.x, tf.transform.translation.y, tf.transform.translation.z),
+            (tf.transform.rotation.x, tf.transform.rotation.y, tf.transform.rotation.z, tf.transform.rotation.w),
+        )
+        for _, m in rows.get(TF_STATIC_TOPIC, [])
+        for tf in m.transforms
+    ]
     command = (
         make_stream(command_topic, rows[command_topic], pose_values, 3, notes, recovered) if command_topic else None
     )
@@ -255,4 +278,4 @@ def read_bag(
             marks.append((int(log_time), name))
         marks.sort(key=lambda m: m[0])
 
-    return RawStreams(wrench, pose, command, marks, topics, notes, recovered, metadata)
+    return RawStreams(wrench, pose, command, marks, topics, notes, recovered, metadata, orientation, transforms)

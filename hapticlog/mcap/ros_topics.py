@@ -8,6 +8,7 @@ DEFAULT_POSE_TOPIC = "/ee_pose"
 DEFAULT_COMMAND_TOPIC = "/ee_pose_command"
 NO_COMMAND_TOPIC = ""  # as a command topic: do not read one, even when the bag has the default
 PHASE_TOPIC = "/hapticlog/phase"
+TF_STATIC_TOPIC = "/tf_static"  # where the sensor's mount on the tool is looked up (hapticlog.mcap.frames)
 DEFAULT_FRAME_ID = "world"
 DEFAULT_CONTACT_THRESHOLD_N = 1.0
 DEFAULT_MAX_GAP_S = 0.1

@@ -26,6 +26,8 @@ from hapticlog.episode import (
     exploration_phases,
 )
 from hapticlog.errors import HapticlogError
+from hapticlog.mcap.clean import RawStreams
+from hapticlog.mcap.frames import SENSOR_TO_TOOL_FLAG, mount_from_tf_static, parse_sensor_to_tool, wrench_to_world
 from hapticlog.mcap.messages import FRAME_NS, KINDS
 from hapticlog.mcap.read import read_bag
 from hapticlog.mcap.resample import Resampled, check_max_gap, resample
@@ -35,6 +37,7 @@ from hapticlog.mcap.ros_topics import (
     DEFAULT_POSE_TOPIC,
     DEFAULT_WRENCH_TOPIC,
     PHASE_TOPIC,
+    TF_STATIC_TOPIC,
 )
 from hapticlog.sponges import Sponge
 
@@ -188,8 +191,11 @@ def convert_bag(
     pose_frame: str | None = None,
     max_gap: float = DEFAULT_MAX_GAP_S,
     recover: bool = False,
+    sensor_to_tool: str | None = None,
 ) -> BagImport:
-    """read_bag + frame checks + resample + split_frames, with notes and provenance."""
+    """read_bag + frame checks + the wrench into world axes + resample + split_frames, with notes
+    and provenance. `sensor_to_tool`: the sensor's mount `x,y,z,qx,qy,qz,qw` (hapticlog.mcap.frames),
+    used when the bag's /tf_static has none for the wrench's frame."""
     check_max_gap(max_gap)
     raw = read_bag(
         path, wrench_topic, pose_topic, command_topic=command_topic, phase_topic=phase_topic, recover=recover
@@ -202,11 +208,9 @@ def convert_bag(
             f"the command topic {raw.command.topic} is in frame {raw.command.frame_id!r} but the pose topic "
             f"{raw.pose.topic} is in {raw.pose.frame_id!r}"
         )
-    if (wrench_frame is None or pose_frame is None) and raw.wrench.frame_id != raw.pose.frame_id:
-        raise HapticlogError(
-            f"the wrench frame_id {raw.wrench.frame_id!r} and the pose frame_id {raw.pose.frame_id!r} differ; "
-            f"if that is intended, pass --wrench-frame {raw.wrench.frame_id} --pose-frame {raw.pose.frame_id}"
-        )
+    raw, applied, frame_notes = _wrench_in_world(
+        raw, sensor_to_tool, wrench_frame is not None and pose_frame is not None
+    )
     res = resample(raw, max_gap=max_gap)
     episode, kind, split, split_notes = split_frames(
         res,
@@ -225,9 +229,48 @@ def convert_bag(
         "pose_frame_id": raw.pose.frame_id,
         "grid_start_ns": res.t0_ns,
         "recovered_truncated_file": raw.recovered,
+        "wrench_to_world": applied,
         **split,
     }
-    return BagImport(episode, kind, raw.notes + res.notes + split_notes, meta, bag_sponge(raw.metadata, path))
+    notes = raw.notes + frame_notes + res.notes + split_notes
+    return BagImport(episode, kind, notes, meta, bag_sponge(raw.metadata, path))
+
+
+def _wrench_in_world(
+    raw: RawStreams, sensor_to_tool: str | None, frames_given: bool
+) -> tuple[RawStreams, dict | None, list[str]]:
+    """The streams with the wrench rotated into the pose's (world) frame when it is in a sensor
+    frame whose mount is known, and what was applied (for provenance), or a refusal."""
+    sensor = raw.wrench.frame_id
+    mount = mount_from_tf_static(raw.tf_static, sensor, TF_STATIC_TOPIC) if sensor != raw.pose.frame_id else None
+    if mount is None and sensor_to_tool is not None:
+        mount = parse_sensor_to_tool(sensor_to_tool, sensor)
+    if mount is None:
+        if sensor == raw.pose.frame_id:
+            return raw, None, []
+        if not frames_given:
+            raise HapticlogError(
+                f"the wrench is in frame {sensor!r} and the pose in {raw.pose.frame_id!r}, and the bag's "
+                f"{TF_STATIC_TOPIC} has no transform to {sensor!r}: pass {SENSOR_TO_TOOL_FLAG} x,y,z,qx,qy,qz,qw "
+                f"(the sensor's mount on the tool) to rotate it into world axes, or --wrench-frame {sensor} "
+                f"--pose-frame {raw.pose.frame_id} to keep it as published"
+            )
+        return raw, None, [f"the wrench is kept in its own frame {sensor!r} as published (not world-aligned)"]
+    assert raw.orientation is not None
+    w, o = raw.wrench, raw.orientation
+    values = wrench_to_world(w.t_ns, w.values, o.t_ns, o.values, mount)
+    wrench = dataclasses.replace(w, values=values, frame_id=raw.pose.frame_id)
+    applied = {
+        "from_frame": sensor,
+        "to_frame": raw.pose.frame_id,
+        "mount": mount.to_json(),
+        "torque_about": "tool point",
+    }
+    note = (
+        f"rotated the wrench from {sensor!r} into {raw.pose.frame_id!r} axes with the pose orientation and the "
+        f"sensor mount from {mount.source} (torque about the tool point)"
+    )
+    return dataclasses.replace(raw, wrench=wrench), applied, [note]
 
 
 def bag_to_episode(

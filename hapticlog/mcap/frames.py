@@ -1,0 +1,102 @@
+"""The wrench into world axes on import: a wrist F/T sensor publishes in its own frame, which
+turns with the tool, while hapticlog datasets are world-aligned (+z the table normal).
+
+With the sensor's mounting transform on the tool (`/tf_static` in the bag: the transform whose
+child is the wrench's frame_id; else `--sensor-to-tool x,y,z,qx,qy,qz,qw`) and the tool's
+orientation from the pose topic, each wrench sample (f_s, tau_s) becomes
+
+    f_tool   = R_ts f_s                      tau_tool = R_ts tau_s + p_ts x f_tool
+    f_world  = R_wt(t) f_tool                tau_world = R_wt(t) tau_tool
+
+so the force is in world axes and the torque is taken about the tool point (the pose's position,
+the end-effector) instead of the sensor's origin. R_wt(t) is the pose orientation slerped to the
+wrench sample's own stamp (scipy's Slerp), before the wrench is resampled.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from hapticlog.errors import HapticlogError
+
+SENSOR_TO_TOOL_FLAG = "--sensor-to-tool"
+
+
+@dataclasses.dataclass(frozen=True)
+class Mount:
+    """Where the sensor frame `child` sits in the tool frame `parent`: x_tool = R(quat) x_s + xyz."""
+
+    xyz: tuple[float, float, float]
+    quat: tuple[float, float, float, float]  # x, y, z, w
+    parent: str
+    child: str
+    source: str  # "/tf_static" or "--sensor-to-tool"
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def unit_quaternion(q, what: str) -> tuple[float, float, float, float]:
+    q = np.asarray(q, dtype=float)
+    norm = float(np.linalg.norm(q))
+    if not np.isfinite(q).all() or abs(norm - 1.0) > 1e-3:
+        raise HapticlogError(f"{what} quaternion {q.tolist()} is not a unit quaternion (norm {norm:.4g})")
+    x, y, z, w = (q / norm).tolist()
+    return x, y, z, w
+
+
+def parse_sensor_to_tool(text: str, sensor_frame: str) -> Mount:
+    """`x,y,z,qx,qy,qz,qw` (metres, unit quaternion) as the mount of the sensor on the tool."""
+    try:
+        values = [float(v) for v in text.replace(" ", "").split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 7 or not np.isfinite(values).all():
+        raise HapticlogError(
+            f"{SENSOR_TO_TOOL_FLAG} takes 7 numbers x,y,z,qx,qy,qz,qw (metres, unit quaternion), got {text!r}"
+        )
+    x, y, z = values[:3]
+    return Mount((x, y, z), unit_quaternion(values[3:], SENSOR_TO_TOOL_FLAG), "tool", sensor_frame, SENSOR_TO_TOOL_FLAG)
+
+
+def mount_from_tf_static(
+    transforms: list[tuple[str, str, tuple, tuple]], sensor_frame: str, topic: str
+) -> Mount | None:
+    """The /tf_static transform (parent, child, xyz, quat) whose child is the sensor frame."""
+    found = {(p, tuple(xyz), tuple(q)) for p, c, xyz, q in transforms if c == sensor_frame}
+    if not found:
+        return None
+    if len(found) > 1:
+        raise HapticlogError(f"{topic} holds {len(found)} different transforms to {sensor_frame!r}; keep one")
+    ((parent, xyz, quat),) = found
+    return Mount(
+        xyz, unit_quaternion(quat, f"the {topic} transform {parent!r} -> {sensor_frame!r}"), parent, sensor_frame, topic
+    )
+
+
+def wrench_to_world(
+    t_ns: np.ndarray, wrench: np.ndarray, pose_t_ns: np.ndarray, pose_quat: np.ndarray, mount: Mount
+) -> np.ndarray:
+    """(N, 6) wrench samples in the sensor frame at `t_ns` -> world axes, torque about the tool
+    point (module doc). `pose_quat` (M, 4) x, y, z, w at `pose_t_ns`, sorted."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    norms = np.linalg.norm(pose_quat, axis=1)
+    bad = np.flatnonzero(np.abs(norms - 1.0) > 1e-3)
+    if len(bad):
+        raise HapticlogError(
+            f"the pose orientation at {int(pose_t_ns[bad[0]])} ns is not a unit quaternion ({pose_quat[bad[0]].tolist()}), "
+            "so the wrench cannot be rotated into world axes"
+        )
+    r_ts = Rotation.from_quat(mount.quat)
+    if len(pose_t_ns) == 1:
+        r_wt = Rotation.from_quat(np.repeat(pose_quat, len(t_ns), axis=0))
+    else:
+        # outside the pose's time span the sample is dropped by the resampling anyway: clamp
+        t = np.clip(t_ns, pose_t_ns[0], pose_t_ns[-1]).astype(np.float64)
+        r_wt = Slerp(pose_t_ns.astype(np.float64), Rotation.from_quat(pose_quat))(t)
+    f_tool = r_ts.apply(wrench[:, :3])
+    tau_tool = r_ts.apply(wrench[:, 3:]) + np.cross(np.asarray(mount.xyz), f_tool)
+    return np.concatenate([r_wt.apply(f_tool), r_wt.apply(tau_tool)], axis=1)
