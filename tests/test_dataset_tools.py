@@ -150,3 +150,51 @@ def test_hapticlog_trains_views_and_appends_to_a_lerobot_edited_dataset(lerobot_
     lines = [json.loads(line) for line in (deleted / "meta/sponges.jsonl").read_text().splitlines()]
     assert [line["episode_index"] for line in lines] == [0, 1, 2, 3]
     load(deleted)  # and LeRobot still reads it as its own
+
+
+def test_dataset_merge_select_and_info(lerobot_tools, demos, tmp_path):
+    load, delete_episodes, *_ = lerobot_tools
+    deleted = tmp_path / "deleted"  # a LeRobot-edited source, without hapticlog's meta files
+    delete_episodes(load(demos), [1], output_dir=deleted, repo_id="local/deleted")
+    runner = CliRunner()
+
+    merged = tmp_path / "merged"
+    result = runner.invoke(app, ["dataset", "merge", str(demos), str(deleted), "--out", str(merged)])
+    assert result.exit_code == 0, result.output
+    ds = _check_labels(merged, 7)
+    assert [s.name for s in ds.sponges] == ["k1-f1", "k2-f2", "k3-f3", None, "k1-f1", "k3-f3", None]
+    assert ds.sponge_records[5]["copied_from"] == [str(deleted), 1]
+    assert json.loads((merged / "meta/hapticlog.json").read_text())["recording"]["merged_from"] == [
+        str(demos),
+        str(deleted),
+    ]
+    assert load(merged).num_episodes == 7  # LeRobot reads it as its own
+
+    picked = tmp_path / "picked"
+    result = runner.invoke(
+        app, ["dataset", "select", str(merged), "--out", str(picked), "--sponges", "k1-f1,k3-f3", "--episodes", "0-5"]
+    )
+    assert result.exit_code == 0, result.output
+    ds = _check_labels(picked, 4)
+    assert [s.name for s in ds.sponges] == ["k1-f1", "k3-f3", "k1-f1", "k3-f3"]
+    np.testing.assert_array_equal(ds.episode(3).force, HapticDataset.open(merged).episode(5).force)
+
+    result = runner.invoke(app, ["dataset", "info", str(deleted)])
+    assert result.exit_code == 0, result.output
+    assert "a demo dataset" in result.output and "episodes: 3; frames: 7200" in result.output
+    assert "k1-f1 x1" in result.output and "custom x1" in result.output and "(in the data)" in result.output
+
+    # refused in one line, nothing written: another kind, an existing --out, a bad index
+    explore = write_dataset(
+        tmp_path / "explore", "exploration", [_demo(GRID["k1-f1"]).slice(0, EXPLORATION_FRAMES)], [GRID["k1-f1"]]
+    )
+    for args, message in [
+        (["merge", str(demos), str(explore), "--out", str(tmp_path / "n1")], "only datasets of one kind"),
+        (["merge", str(demos), str(deleted), "--out", str(picked)], "already exists and is not empty"),
+        (["select", str(demos), "--out", str(tmp_path / "n2"), "--episodes", "2-9"], "has episodes 0..3"),
+        (["select", str(demos), "--out", str(tmp_path / "n3"), "--sponges", "k4-f1"], "no episode on sponge k4-f1"),
+    ]:
+        result = runner.invoke(app, ["dataset", *args])
+        assert isinstance(result.exception, HapticlogError) and message in str(result.exception), (args, result)
+    assert not any((tmp_path / n).exists() for n in ("n1", "n2", "n3"))
+    assert HapticDataset.open(picked).num_episodes == 4

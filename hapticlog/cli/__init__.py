@@ -50,6 +50,7 @@ _COMMANDS = [
     ("train", "app", "group:train"),
     ("mcap", "import_app", "group:import"),
     ("mcap", "export_app", "group:export"),
+    ("dataset", "app", "group:dataset"),
     ("view", "view", "command:view"),
     ("replay", "replay", "command:replay"),
     ("experiment", "experiment", "command:experiment"),

@@ -1,0 +1,105 @@
+"""Merging datasets and selecting episodes into a new dataset, and a dataset's summary
+(`hapticlog dataset merge|select|info`).
+
+A new dataset is written by HapticDatasetWriter like any recording (built under a temporary
+name, one commit): the sources are only read, so nothing already recorded can be lost, and each
+episode keeps its sponge label and its meta/sponges.jsonl extras (provenance, seeds, metrics).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+from hapticlog.dataset.files import a_dataset
+from hapticlog.dataset.reader import HapticDataset
+from hapticlog.errors import HapticlogError
+from hapticlog.sponges import Sponge
+
+_LABEL_KEYS = ("episode_index", "stiffness", "lateral_friction", "spinning_friction", "name")
+
+
+def _write(out: Path, kind: str, picked: list[tuple[HapticDataset, int]], recording: dict) -> int:
+    from hapticlog.dataset.writer import HapticDatasetWriter
+
+    with HapticDatasetWriter.create(out, kind, recording=recording, commit_every=max(1, len(picked))) as writer:
+        for ds, i in picked:
+            extra = {k: v for k, v in ds.sponge_records[i].items() if k not in _LABEL_KEYS}
+            writer.add_episode(ds.episode(i), ds.sponges[i], {**extra, "copied_from": [str(ds.root), i]})
+    return len(picked)
+
+
+def _recording(sources: list[HapticDataset], how: dict) -> dict:
+    robots = {str(ds.meta.get("recording", {}).get("robot") or ds.info.get("robot_type")) for ds in sources}
+    return {**({"robot": robots.pop()} if len(robots) == 1 else {}), **how}
+
+
+def merge(roots: list[Path], out: Path) -> int:
+    """Every episode of `roots`, in order, into a new dataset `out`; the datasets must be of one kind."""
+    if len(roots) < 2:
+        raise HapticlogError("merge needs at least two datasets")
+    sources = [HapticDataset.open(root) for root in roots]
+    kinds = {ds.kind for ds in sources}
+    if len(kinds) > 1:
+        detail = ", ".join(f"{ds.root} is {a_dataset(ds.kind)}" for ds in sources)
+        raise HapticlogError(f"only datasets of one kind can be merged: {detail}")
+    picked = [(ds, i) for ds in sources for i in range(ds.num_episodes)]
+    return _write(out, sources[0].kind, picked, _recording(sources, {"merged_from": [str(r) for r in roots]}))
+
+
+def parse_episodes(spec: str, num_episodes: int, root: Path) -> list[int]:
+    """`0,2,5-7` -> [0, 2, 5, 6, 7], each in range, none twice."""
+    out: list[int] = []
+    for part in (p.strip() for p in spec.split(",")):
+        lo, sep, hi = part.partition("-")
+        try:
+            first, last = int(lo), int(hi if sep else lo)
+        except ValueError:
+            raise HapticlogError(f"--episodes takes indices and ranges like 0,2,5-7, got {part!r}") from None
+        if not 0 <= first <= last < num_episodes:
+            raise HapticlogError(f"--episodes {part}: {root} has episodes 0..{num_episodes - 1}")
+        out += range(first, last + 1)
+    twice = [i for i, n in Counter(out).items() if n > 1]
+    if twice:
+        raise HapticlogError(f"--episodes names episode {twice[0]} twice")
+    return out
+
+
+def select(root: Path, out: Path, episodes: str | None, sponges: list[Sponge] | None) -> int:
+    """The episodes of `root` named by index (`episodes`) and/or sponge into a new dataset `out`."""
+    if episodes is None and sponges is None:
+        raise HapticlogError("give --episodes or --sponges (or both) to say which episodes to keep")
+    ds = HapticDataset.open(root)
+    chosen = parse_episodes(episodes, ds.num_episodes, root) if episodes is not None else range(ds.num_episodes)
+    if sponges is not None:
+        wanted = {s.values for s in sponges}
+        missing = [s for s in sponges if s.values not in {x.values for x in ds.sponges}]
+        if missing:
+            raise HapticlogError(f"{root} has no episode on sponge {missing[0].name or missing[0].values}")
+        chosen = [i for i in chosen if ds.sponges[i].values in wanted]
+    if not chosen:
+        raise HapticlogError(f"no episode of {root} is both among --episodes and on --sponges")
+    how = {"selected_from": str(root), "episodes": list(chosen)}
+    return _write(out, ds.kind, [(ds, i) for i in chosen], _recording([ds], how))
+
+
+def summary(root: Path) -> list[str]:
+    """What `hapticlog dataset info` prints: kind, episodes, frames, sponges, size, labels."""
+    from hapticlog.dataset.files import HAPTICLOG_META, SPONGES_META
+    from hapticlog.dataset.labels import SPONGE_KEY
+
+    ds = HapticDataset.open(root)
+    lengths = ds.episode_lengths()
+    size = sum(p.stat().st_size for p in Path(root).rglob("*") if p.is_file())
+    counts = Counter(s.name or "custom" for s in ds.sponges)
+    labels = "observation.sponge (in the data)" if SPONGE_KEY in ds.info["features"] else SPONGES_META
+    missing = [name for name in (HAPTICLOG_META, SPONGES_META) if not (Path(root) / name).exists()]
+    lines = [
+        f"{root}: {a_dataset(ds.kind)}, robot {ds.info.get('robot_type')}",
+        f"episodes: {ds.num_episodes}; frames: {int(lengths.sum())} ({int(lengths.min())}..{int(lengths.max())} per episode)",
+        f"sponges: {len({s.values for s in ds.sponges})} distinct; "
+        + ", ".join(f"{name} x{n}" for name, n in sorted(counts.items())),
+        f"labels from: {labels}" + (f" ({', '.join(missing)} absent)" if missing else ""),
+        f"size: {size / 1e6:.2f} MB",
+    ]
+    return lines
