@@ -198,3 +198,22 @@ def test_dataset_merge_select_and_info(lerobot_tools, demos, tmp_path):
         assert isinstance(result.exception, HapticlogError) and message in str(result.exception), (args, result)
     assert not any((tmp_path / n).exists() for n in ("n1", "n2", "n3"))
     assert HapticDataset.open(picked).num_episodes == 4
+
+
+def test_loading_our_dataset_prints_no_traceback_and_lerobot_info_works(demos):
+    """torchcodec (LeRobot's default video decoder, imported on every LeRobotDataset load) needs
+    FFmpeg's shared libraries, which ./hl installs: without them each load printed a ~90-line
+    traceback and lerobot-info crashed."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = f"from lerobot.datasets import LeRobotDataset; print(LeRobotDataset('local/x', root={str(demos)!r}).num_episodes)"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 0 and proc.stdout.strip() == "4", proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr and "torchcodec" not in proc.stderr, proc.stderr[-2000:]
+    info = Path(sys.executable).with_name("lerobot-info")
+    proc = subprocess.run([str(info)], capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    assert "- Torchcodec version: 0." in proc.stdout
