@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from hapticlog.cli import app
 from hapticlog.dataset.reader import HapticDataset
-from hapticlog.dataset.writer import write_dataset
+from hapticlog.dataset.writer import HapticDatasetWriter, write_dataset
 from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, PHASES, Episode, exploration_phases
 from hapticlog.errors import HapticlogError
 from hapticlog.sponges import GRID, Sponge
@@ -91,6 +91,8 @@ def test_labels_survive_every_lerobot_tool(lerobot_tools, demos, tmp_path):
     merged = tmp_path / "merged"
     merge_datasets([parts["b"], parts["a"]], output_repo_id="local/merged", output_dir=merged)
     assert [s.name for s in _check_labels(merged, 4).sponges] == ["k2-f2", "k3-f3", "k1-f1", None]
+    with pytest.raises(HapticlogError, match=r"variable-size list, as LeRobot's merge.*hapticlog dataset select"):
+        HapticDatasetWriter.open(merged, "demo")  # read, yes; appended to: copied first
 
     aggregated = tmp_path / "aggregated"
     aggregate_datasets(["local/d", "local/s"], "local/agg", roots=[deleted, demos], aggr_root=aggregated)
@@ -118,8 +120,6 @@ def test_a_stale_label_file_next_to_an_edited_dataset_is_refused(lerobot_tools, 
 
 
 def test_hapticlog_trains_views_and_appends_to_a_lerobot_edited_dataset(lerobot_tools, demos, tmp_path):
-    from hapticlog.dataset.writer import HapticDatasetWriter
-
     load, delete_episodes, *_ = lerobot_tools
     deleted = tmp_path / "deleted"
     delete_episodes(load(demos), [0], output_dir=deleted, repo_id="local/deleted")

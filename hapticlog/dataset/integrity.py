@@ -94,10 +94,16 @@ def _open_parquet(path: Path, columns: Mapping[str, Any], lists_ok: bool = False
     for name, arrow_type in columns.items():
         if name not in schema.names:
             raise HapticlogError(f"{path} has no {name!r} column; {RESTORE}")
-        if arrow_type is not None and not _type_ok(schema.field(name).type, arrow_type, lists_ok):
+        got = schema.field(name).type
+        if arrow_type is None or _type_ok(got, arrow_type, lists_ok):
+            continue
+        if _type_ok(got, arrow_type, True):  # readable, but an append would mix list types
             raise HapticlogError(
-                f"{path}: column {name!r} is {schema.field(name).type}, expected {arrow_type}; {RESTORE}"
+                f"{path}: column {name!r} is a variable-size list, as LeRobot's merge/aggregate write, so hapticlog "
+                "cannot append to this dataset; copy it first with `hapticlog dataset select DIR --out NEW "
+                "--episodes 0-N` (nothing was changed)"
             )
+        raise HapticlogError(f"{path}: column {name!r} is {got}, expected {arrow_type}; {RESTORE}")
     return pf
 
 
