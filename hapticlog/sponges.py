@@ -1,8 +1,9 @@
 """Sponge properties: the paper's random ranges, the named 4 x 3 demonstration grid, parsing.
 
 A sponge is three PyBullet contact parameters on the sponge link: contact stiffness (N/m),
-lateral friction and spinning friction coefficients. The labels travel with the data in
-`meta/sponges.jsonl` for evaluation only; no policy ever sees them.
+lateral friction and spinning friction coefficients. The labels travel with the data (the
+`observation.sponge` feature, hapticlog.dataset.labels, and `meta/sponges.jsonl`) for evaluation
+only; no policy ever sees them.
 """
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """Cleaning one topic's records into a `Stream`: stamps (or log times), sorted, duplicates\naveraged, frame_ids, clock steps back and implausible values refused; gaps checked.\n\n* Topics: a `geometry_msgs/msg/WrenchStamped` wrench topic, a `geometry_msgs/msg/PoseStamped`
   measured end-effector pose topic, optionally a `PoseStamped` commanded pose topic and the
   `std_msgs/msg/String` phase topic that `episode_to_bag` writes. CDR messages with `ros2msg`
-  schemas, as `ros2 bag record` writes them. Orientation is ignored (hapticlog is xyz only).
+  schemas, as `ros2 bag record` writes them. The pose's orientation only turns a sensor-frame
+  wrench into world axes (hapticlog.mcap.frames); the datasets hold xyz.
 * Time base: `header.stamp`. If every stamp of a topic is zero, that topic falls back to the
   bag's log time (and a note says so); a topic with only *some* zero stamps is refused.
   Messages are sorted by stamp (stable sort; a note counts those that were out of order);
