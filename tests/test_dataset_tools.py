@@ -99,6 +99,17 @@ def test_labels_survive_every_lerobot_tool(lerobot_tools, demos, tmp_path):
     got = _check_labels(aggregated, 7)
     assert [s.name for s in got.sponges] == ["k2-f2", "k3-f3", None, "k1-f1", "k2-f2", "k3-f3", None]
 
+    # and hapticlog trains on (the demonstrations of the asked sponge, found by label) and views each
+    runner = CliRunner()
+    for root, n in [(deleted, 1), (parts["b"].root, 1), (merged, 1), (aggregated, 2)]:
+        result = runner.invoke(
+            app, [*_lfd(root, "k3-f3"), "--epochs", "1", "--out", str(tmp_path / "ckpt" / root.name)]
+        )
+        assert result.exit_code == 0 and f"on {n} demonstrations (k3-f3)" in result.output, (root, result.output)
+        rrd = tmp_path / f"{root.name}.rrd"
+        result = runner.invoke(app, ["view", str(root), "--episode", "0", "--rrd", str(rrd)])
+        assert result.exit_code == 0 and rrd.stat().st_size > 10_000, (root, result.output)
+
 
 def test_a_stale_label_file_next_to_an_edited_dataset_is_refused(lerobot_tools, demos, tmp_path):
     """The issue's case: delete episode 0 with LeRobot, copy hapticlog's meta files back by hand:
@@ -206,14 +217,15 @@ def test_loading_our_dataset_prints_no_traceback_and_lerobot_info_works(demos):
     traceback and lerobot-info crashed."""
     import subprocess
     import sys
-    from pathlib import Path
 
-    code = f"from lerobot.datasets import LeRobotDataset; print(LeRobotDataset('local/x', root={str(demos)!r}).num_episodes)"
+    # one fresh interpreter for both (LeRobot's import is the slow part): the load, then what the
+    # lerobot-info console script runs
+    code = (
+        "from lerobot.datasets import LeRobotDataset; from lerobot.scripts.lerobot_info import main; "
+        f"print(LeRobotDataset('local/x', root={str(demos)!r}).num_episodes); main()"
+    )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=False)
-    assert proc.returncode == 0 and proc.stdout.strip() == "4", proc.stderr[-2000:]
-    assert "Traceback" not in proc.stderr and "torchcodec" not in proc.stderr, proc.stderr[-2000:]
-    info = Path(sys.executable).with_name("lerobot-info")
-    proc = subprocess.run([str(info)], capture_output=True, text=True, timeout=300, check=False)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "Traceback" not in proc.stderr
+    assert proc.stdout.splitlines()[0] == "4"
+    assert "Traceback" not in proc.stderr and "torchcodec" not in proc.stderr, proc.stderr[-2000:]
     assert "- Torchcodec version: 0." in proc.stdout
