@@ -17,12 +17,15 @@ from hapticlog.mcap.messages import (
     MAX_TORQUE_NM,
     POSE_TYPE,
     STRING_TYPE,
+    TF_TYPE,
     WRENCH_TYPE,
 )
 from hapticlog.mcap.ros_topics import (
+    DEFAULT_COMMAND_TOPIC,
     DEFAULT_POSE_TOPIC,
     DEFAULT_WRENCH_TOPIC,
     PHASE_TOPIC,
+    TF_STATIC_TOPIC,
 )
 
 
@@ -38,7 +41,7 @@ def _bag_files(path: Path) -> list[Path]:
     return [path]
 
 
-def _read_records(path: Path, recover: bool, notes: list[str]) -> tuple[dict, dict, list, bool]:
+def _read_records(path: Path, recover: bool, notes: list[str], metadata: dict) -> tuple[dict, dict, list, bool]:
     """Schemas, channels and raw message records of one MCAP file, read linearly with CRC checks.
 
     The mcap library reads the stream record by record, so the records before a truncation or
@@ -46,7 +49,7 @@ def _read_records(path: Path, recover: bool, notes: list[str]) -> tuple[dict, di
     its decompression). With `recover` those are kept (with a note); without, the file is refused.
     """
     from mcap.exceptions import InvalidMagic
-    from mcap.records import Channel, Message, Schema
+    from mcap.records import Channel, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader
 
     schemas: dict[int, Schema] = {}
@@ -66,6 +69,8 @@ def _read_records(path: Path, recover: bool, notes: list[str]) -> tuple[dict, di
                     channels[record.id] = record
                 elif isinstance(record, Schema):
                     schemas[record.id] = record
+                elif isinstance(record, Metadata):
+                    metadata[record.name] = dict(record.metadata)
         except InvalidMagic:
             if not messages and not channels:
                 raise HapticlogError(f"{path} is not an MCAP file (bad magic bytes)") from None
@@ -119,8 +124,9 @@ def read_bag(
     channels: dict = {}
     messages: list = []
     recovered = False
+    metadata: dict[str, dict[str, str]] = {}
     for i, file in enumerate(_bag_files(path)):
-        s, c, m, r = _read_records(file, recover, notes)
+        s, c, m, r = _read_records(file, recover, notes, metadata)
         # channel and schema ids are per file: renumber them so split bags can be merged
         sid = {k: (i, k) for k in s}
         schemas.update({(i, k): v for k, v in s.items()})
@@ -138,6 +144,14 @@ def read_bag(
             listed += f" (the file is damaged; only the {len(messages)} messages before the damage were read)"
         return listed
 
+    if (  # None: the default topic when the bag has it; "" (NO_COMMAND_TOPIC): none
+        command_topic is None
+        and DEFAULT_COMMAND_TOPIC not in (wrench_topic, pose_topic)
+        and _type_matches(topics.get(DEFAULT_COMMAND_TOPIC, ""), POSE_TYPE)
+    ):
+        # the topic `export mcap` writes the commands to: read it rather than guess them
+        command_topic = DEFAULT_COMMAND_TOPIC
+        notes.append(f"read the commanded positions from {DEFAULT_COMMAND_TOPIC} (the bag has it)")
     wanted = {wrench_topic: WRENCH_TYPE, pose_topic: POSE_TYPE}
     if command_topic:
         wanted[command_topic] = POSE_TYPE
@@ -155,6 +169,9 @@ def read_bag(
         phase = None
     if phase is not None:
         wanted[phase] = STRING_TYPE
+    tf_static = TF_STATIC_TOPIC in topics and _type_matches(topics[TF_STATIC_TOPIC], TF_TYPE)
+    if tf_static and TF_STATIC_TOPIC not in wanted:
+        wanted[TF_STATIC_TOPIC] = TF_TYPE
 
     factory = DecoderFactory()
     decoders = {}
@@ -207,8 +224,26 @@ def read_bag(
         p = m.pose.position
         return [p.x, p.y, p.z]
 
+    def orientation_values(m) -> Sequence[float]:
+        if isinstance(m, FlatMessage):
+            return m.floats[3:7]
+        q = m.pose.orientation
+        return [q.x, q.y, q.z, q.w]
+
     wrench = make_stream(wrench_topic, rows[wrench_topic], wrench_values, 6, notes, recovered)
     pose = make_stream(pose_topic, rows[pose_topic], pose_values, 3, notes, recovered)
+    # the tool orientation, for a wrench in a sensor frame (hapticlog.mcap.frames); notes said once
+    orientation = make_stream(pose_topic, rows[pose_topic], orientation_values, 4, [], recovered)
+    transforms = [
+        (
+            str(tf.header.frame_id),
+            str(tf.child_frame_id),
+            (tf.transform.translation.x, tf.transform.translation.y, tf.transform.translation.z),
+            (tf.transform.rotation.x, tf.transform.rotation.y, tf.transform.rotation.z, tf.transform.rotation.w),
+        )
+        for _, m in rows.get(TF_STATIC_TOPIC, [])
+        for tf in m.transforms
+    ]
     command = (
         make_stream(command_topic, rows[command_topic], pose_values, 3, notes, recovered) if command_topic else None
     )
@@ -243,4 +278,4 @@ def read_bag(
             marks.append((int(log_time), name))
         marks.sort(key=lambda m: m[0])
 
-    return RawStreams(wrench, pose, command, marks, topics, notes, recovered)
+    return RawStreams(wrench, pose, command, marks, topics, notes, recovered, metadata, orientation, transforms)
