@@ -1,8 +1,9 @@
-"""Reproduce the paper's study in simulation and refresh docs/results/.
+"""Reproduce the earlier one-simulator study and refresh docs/results/previous/.
 
     .venv/bin/python scripts/reproduce_paper.py [--out runs/experiment] [any `hapticlog experiment` option]
 
-Equivalent to `hapticlog experiment --out runs/experiment --docs docs/results`: 1000 explorations
+Equivalent to `hapticlog experiment --config previous --out runs/experiment --docs docs/results/previous`
+(the pre-registered study is `hapticlog experiment --docs docs/results`): 1000 explorations
 and the 12 grid demonstrations (reused if already recorded under --out), the four splits of the
 paper's Table I, baseline and pre-trained with M = 10, 200, 1000, five seeds, every generated
 motion played back in simulation; results.json, results.md and PNG figures.
@@ -19,6 +20,6 @@ if __name__ == "__main__":
     if "--out" not in args:
         args += ["--out", "runs/experiment"]
     if "--docs" not in args:
-        args += ["--docs", "docs/results"]
-    sys.argv = ["hapticlog", "experiment", *args]
+        args += ["--docs", "docs/results/previous"]
+    sys.argv = ["hapticlog", "experiment", "--config", "previous", *args]
     main()
