@@ -169,3 +169,25 @@ def test_smoke_study_resumes_without_recomputing_and_refuses_another_configurati
     other = dataclasses.replace(CELLS["smoke"], name="smoke2", sensor="low_cost")
     with pytest.raises(HapticlogError, match="another configuration"):
         run_cell(other, out, workers=1, replicates=1, say=lines.append)
+
+
+def test_plan_prints_the_estimate_and_makes_nothing(tmp_path):
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "hapticlog.cli",
+            "experiment",
+            "--config",
+            "primary",
+            "--plan",
+            "--out",
+            str(tmp_path / "x"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert res.returncode == 0, res.stderr
+    assert "20 replicates (0 already done, 20 to run" in res.stdout and "estimated time:" in res.stdout
+    assert not (tmp_path / "x").exists()

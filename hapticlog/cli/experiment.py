@@ -40,6 +40,7 @@ def experiment(
     docs: Annotated[
         Path | None, typer.Option("--docs", help="Also copy results.json, the tables and the PNGs here.")
     ] = None,
+    plan: Annotated[bool, typer.Option("--plan", help="Print the plan and its estimated time; run nothing.")] = False,
     explore: Annotated[Path | None, typer.Option("--explore", help="previous: reuse this exploration dataset.")] = None,
     demos: Annotated[
         Path | None, typer.Option("--demos", help="previous: reuse this demonstration dataset (all 12 grid sponges).")
@@ -74,6 +75,8 @@ def experiment(
         "--lfd-epochs": lfd_epochs,
     }
     if config == "previous":
+        if plan:
+            raise HapticlogError("--plan is for the pre-registered configurations")
         if replicates is not None:
             raise HapticlogError("--replicates is for the pre-registered configurations; previous uses --seeds")
         _previous(
@@ -105,8 +108,9 @@ def experiment(
         typer.echo(f"[experiment] the sensitivity grid: {len(cells)} cells, estimated {_hms(total)} here in all")
     for cell in cells:
         where = (out or Path("runs")) / cell.name if config == "grid" or out is None else out
-        results = run_cell(cell, where, workers=workers, say=typer.echo, replicates=replicates)
-        _finish_cell(results, where / "results", docs if config != "grid" else None)
+        results = run_cell(cell, where, workers=workers, say=typer.echo, replicates=replicates, plan_only=plan)
+        if results is not None:
+            _finish_cell(results, where / "results", docs if config != "grid" else None)
 
 
 def _finish_cell(results: dict, results_dir: Path, docs: Path | None) -> None:

@@ -95,23 +95,32 @@ def _replicate_task(task: tuple[Cell, int, str]) -> dict:
 
 
 def run_cell(
-    cell: Cell, out: Path, *, workers: int, say: Callable[[str], None] = print, replicates: int | None = None
-) -> dict:
-    """Run (or finish) the cell's replicates, then analyse and report. Returns results.json's content."""
+    cell: Cell,
+    out: Path,
+    *,
+    workers: int,
+    say: Callable[[str], None] = print,
+    replicates: int | None = None,
+    plan_only: bool = False,
+) -> dict | None:
+    """Run (or finish) the cell's replicates, then analyse and report. Returns results.json's
+    content; with plan_only, prints the plan and its estimated time and returns None, making nothing."""
     global _POOL
     from hapticlog.dataset.files import HAPTICLOG_META
     from hapticlog.dataset.reader import HapticDataset
     from hapticlog.study.lab_study import ensure_pool, load_replicates
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    _check_same_cell(cell, out)
     n_rep = cell.replicates if replicates is None else replicates
     done = load_replicates(out, n_rep)
     todo = [r for r in range(n_rep) if r not in done]
     pool_root = out / "data" / "pool"
     have = HapticDataset.open(pool_root, "exploration").num_episodes if (pool_root / HAPTICLOG_META).exists() else 0
     say(plan_text(cell, todo, len(done), workers, max(0, cell.pool_size - have)))
+    if plan_only:
+        return None
+    out.mkdir(parents=True, exist_ok=True)
+    _check_same_cell(cell, out)
     t0 = time.perf_counter()
     _POOL = ensure_pool(cell, out, workers)
     say(f"[experiment] sim pool of {len(_POOL)} explorations ready ({time.perf_counter() - t0:.0f} s)")
