@@ -432,11 +432,10 @@ def probe_r2(z: np.ndarray, labels: np.ndarray) -> list[float]:
 # -- one replicate ---------------------------------------------------------------------------------
 
 
-def run_replicate(
-    cell: Cell, r: int, pool_forces: np.ndarray, out: Path, keep_profiles: bool = False, say=print
-) -> dict:
-    """Everything of replicate r; writes out/replicates/rNN.json (and rNN_profiles.npz with the
-    force profiles and latents the figures draw, when keep_profiles) and returns the record."""
+def run_replicate(cell: Cell, r: int, pool_forces: np.ndarray, keep_profiles: bool = False, say=print) -> dict:
+    """Everything of replicate r, in memory (it writes nothing, so it can run on any machine): the
+    record, and under "_arrays" (with keep_profiles) the force profiles and latents the figures
+    draw. The caller saves it with `save_replicate`."""
     from hapticlog.train.core import torch_threads
 
     t0 = time.perf_counter()
@@ -451,7 +450,7 @@ def run_replicate(
     try:
         lab = lab_data(cell, robot, seeds)
         stage("lab_data")
-        with tempfile.TemporaryDirectory(dir=out) as work, torch_threads(1):
+        with tempfile.TemporaryDirectory(prefix="hapticlog-replicate-") as work, torch_threads(1):
             encoders = build_encoders(cell, pool_forces, seeds, Path(work))
             stage("step1")
             motions, train_failures, joint_latents = generate_all(cell, encoders, lab, seeds)
@@ -506,8 +505,6 @@ def run_replicate(
         "probe_r2": r2,
         "timing_s": {k: round(v, 1) for k, v in timing.items()},
     }
-    rep = out / "replicates"
-    rep.mkdir(parents=True, exist_ok=True)
     if keep_profiles:
         for split in cell.splits:
             first = split_sponges(split)[1][0]
@@ -516,16 +513,24 @@ def run_replicate(
         latents["baseline"] = joint_latents.get((first_split, "baseline"), np.zeros((len(labels), 5)))
         arrays: dict[str, np.ndarray] = {"labels": labels, **profiles}
         arrays.update({f"latent/{k}": v for k, v in latents.items()})
-        np.savez_compressed(rep / f"r{r:02d}_profiles.npz", **arrays)  # type: ignore[arg-type]
+        record["_arrays"] = arrays
     record["timing_s"]["total"] = round(time.perf_counter() - t0, 1)
-    _write_json_atomic(rep / f"r{r:02d}.json", record)
     return record
 
 
-def _write_json_atomic(path: Path, data: dict) -> None:
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=1) + "\n")
-    os.replace(tmp, path)
+def save_replicate(out: Path, record: dict) -> dict:
+    """out/replicates/rNN.json (written to a temporary name, then renamed: a file there is a
+    finished replicate) and rNN_profiles.npz for the arrays; returns the record without them."""
+    rep = out / "replicates"
+    rep.mkdir(parents=True, exist_ok=True)
+    r = record["replicate"]
+    arrays = record.pop("_arrays", None)
+    if arrays is not None:
+        np.savez_compressed(rep / f"r{r:02d}_profiles.npz", **arrays)
+    tmp = rep / f"r{r:02d}.json.tmp"
+    tmp.write_text(json.dumps(record, indent=1) + "\n")
+    os.replace(tmp, rep / f"r{r:02d}.json")
+    return record
 
 
 def load_replicates(out: Path, replicates: int) -> dict[int, dict]:

@@ -83,15 +83,15 @@ def _hms(seconds: float) -> str:
 _POOL: np.ndarray | None = None  # the sim pool, inherited by forked workers (not pickled per task)
 
 
-def _replicate_task(task: tuple[Cell, int, str]) -> dict:
+def _replicate_task(task: tuple[Cell, int]) -> dict:
     import signal
 
     from hapticlog.study.lab_study import run_replicate
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the pool; finished files stay
-    cell, r, out = task
+    cell, r = task
     assert _POOL is not None
-    return run_replicate(cell, r, _POOL, Path(out), keep_profiles=(r == 0), say=lambda m: print(m, flush=True))
+    return run_replicate(cell, r, _POOL, keep_profiles=(r == 0), say=lambda m: print(m, flush=True))
 
 
 def run_cell(
@@ -125,21 +125,23 @@ def run_cell(
     _POOL = ensure_pool(cell, out, workers)
     say(f"[experiment] sim pool of {len(_POOL)} explorations ready ({time.perf_counter() - t0:.0f} s)")
     if todo:
-        tasks = [(cell, r, str(out)) for r in todo]
+        tasks = [(cell, r) for r in todo]
         if workers <= 1 or len(todo) == 1:
-            results = map(_replicate_task, tasks)
-            _collect(results, done, todo, say, t0)
+            _collect(map(_replicate_task, tasks), out, done, todo, say, t0)
         else:
             ctx = multiprocessing.get_context("fork")
             with ctx.Pool(min(workers, len(todo)), maxtasksperchild=1) as pool:
-                _collect(pool.imap_unordered(_replicate_task, tasks), done, todo, say, t0)
+                _collect(pool.imap_unordered(_replicate_task, tasks), out, done, todo, say, t0)
     records = [done[r] for r in sorted(done)]
     return report_cell(cell, out, records, seconds=time.perf_counter() - t0)
 
 
-def _collect(results, done: dict, todo: list[int], say, t0: float) -> None:
+def _collect(results, out: Path, done: dict, todo: list[int], say, t0: float) -> None:
+    """Save each replicate as it arrives (the driver writes every file) and report progress."""
+    from hapticlog.study.lab_study import save_replicate
+
     for k, rec in enumerate(results, 1):
-        done[rec["replicate"]] = rec
+        done[rec["replicate"]] = save_replicate(out, rec)
         elapsed = time.perf_counter() - t0
         eta = elapsed / k * (len(todo) - k)
         fails = sum(c["failed"] for c in rec["cases"])
