@@ -102,6 +102,19 @@ def explore(
             "--commit-every", min=1, help="Episodes per commit: the most a hard kill (SIGKILL, power loss) can lose."
         ),
     ] = 50,
+    ray: Annotated[
+        str | None,
+        typer.Option(
+            "--ray",
+            envvar="HAPTICLOG_RAY",
+            show_envvar=True,
+            help="Simulate on this Ray cluster (head host:port, or 'auto' for the one this machine runs); "
+            "episodes are committed here in order, the same dataset as a local run (docs/scale.md).",
+        ),
+    ] = None,
+    block: Annotated[
+        int | None, typer.Option("--block", min=1, help="With --ray: episodes per Ray task (default 8).")
+    ] = None,
 ) -> None:
     """Record M exploration episodes (press + lateral, 400 frames at 100 Hz) on random sponges."""
     if gui:  # before the dataset exists: without a display PyBullet's window blocks, deaf to SIGTERM
@@ -121,6 +134,8 @@ def explore(
             commit_every=commit_every,
             on_episode=log,
             progress=update,
+            ray=ray or None,  # an empty HAPTICLOG_RAY means local, like an unset one
+            block=block,
         )
     typer.echo(summary.line())
     if summary.interrupted:

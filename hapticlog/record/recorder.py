@@ -63,12 +63,19 @@ class RecordSummary:
 _worker_robot = None
 
 
+def _process_robot():
+    """This process's simulated arm, made on first use (a pool or Ray worker keeps it)."""
+    global _worker_robot
+    if _worker_robot is None:
+        _worker_robot = make_sim_robot()
+    return _worker_robot
+
+
 def _init_worker() -> None:
     # The parent handles Ctrl-C / SIGTERM and stops the pool; workers must not die mid-message.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    global _worker_robot
-    _worker_robot = make_sim_robot()
+    _process_robot()
 
 
 def explore_sponge(robot, seed: int, index: int) -> Episode:
@@ -79,8 +86,10 @@ def explore_sponge(robot, seed: int, index: int) -> Episode:
 
 
 def _worker_explore(task: tuple[int, int]) -> tuple[int, Episode]:
+    # A pure function of (seed, index): every episode starts from reset_to_home, so which worker
+    # (or which retry, under Ray) simulates it does not change it.
     seed, index = task
-    return index, explore_sponge(_worker_robot, seed, index)
+    return index, explore_sponge(_process_robot(), seed, index)
 
 
 def check_workers(workers: int) -> None:
@@ -92,8 +101,17 @@ def check_workers(workers: int) -> None:
         raise HapticlogError(f"--workers must be between 1 and this machine's {cpus} CPUs, got {workers}")
 
 
-def explore_episodes(seed: int, indices: range, workers: int, gui: bool = False) -> Iterator[tuple[int, Episode]]:
-    """Yield (index, episode) in index order, simulated by `workers` processes (1: in-process)."""
+def explore_episodes(
+    seed: int, indices: range, workers: int, gui: bool = False, *, ray: str | None = None, block: int | None = None
+) -> Iterator[tuple[int, Episode]]:
+    """Yield (index, episode) in index order, simulated by `workers` processes (1: in-process),
+    or, with `ray` (a cluster address), as Ray tasks of `block` episodes (hapticlog.scale.ray_map)."""
+    if ray is not None:
+        from hapticlog.scale.ray_map import DEFAULT_BLOCK, ordered_map
+
+        tasks = ((seed, i) for i in indices)
+        yield from ordered_map(_worker_explore, tasks, address=ray, block=block or DEFAULT_BLOCK)
+        return
     if workers <= 1 or gui or len(indices) <= 1:
         robot = make_sim_robot(gui=gui)
         try:
@@ -138,16 +156,55 @@ def record_exploration(
     commit_every: int = 50,
     on_episode: Callable[[int, Episode, object], None] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    ray: str | None = None,
+    block: int | None = None,
 ) -> RecordSummary:
     """Record episodes [existing, episodes) into the exploration dataset at `root`.
 
     `progress(done, total)` is called after each episode; `on_episode(i, episode, sponge)` too
-    (e.g. Rerun).
+    (e.g. Rerun). `ray`: a Ray cluster address; the episodes are simulated there, in blocks of
+    `block`, and committed here in index order: the same dataset as a local run (docs/scale.md).
     """
     root = Path(root)
     if episodes < 1:
         raise HapticlogError(f"--episodes must be at least 1, got {episodes}")
     check_workers(workers)
+    if ray is not None and (workers != 1 or gui):
+        flag = "--gui" if gui else "--workers"
+        raise HapticlogError(f"{flag} is for a local run; with --ray the cluster's CPUs simulate (drop {flag})")
+    if block is not None and ray is None:
+        raise HapticlogError("--block sets the episodes per Ray task: it needs --ray")
+    with contextlib.ExitStack() as cluster:
+        if ray is not None:  # connected before the dataset is touched: a bad address leaves nothing behind
+            from hapticlog.scale.ray_map import ray_session
+
+            cluster.enter_context(ray_session(ray))
+        writer = _open_exploration_writer(root, episodes, seed, resume, commit_every)
+        start = writer.num_episodes
+        t0 = time.perf_counter()
+        recorded = 0
+        interrupted = False
+        with writer, sigterm_as_interrupt():
+            try:
+                indices = range(start, episodes)
+                for index, episode in explore_episodes(seed, indices, workers, gui=gui, ray=ray, block=block):
+                    sponge = random_sponge(seed, index)
+                    writer.add_episode(episode, sponge)
+                    recorded += 1
+                    if on_episode is not None:
+                        on_episode(index, episode, sponge)
+                    if progress is not None:
+                        progress(start + recorded, episodes)
+            except KeyboardInterrupt:
+                interrupted = True
+    return RecordSummary(root, recorded, writer.num_episodes, time.perf_counter() - t0, interrupted)
+
+
+def _open_exploration_writer(
+    root: Path, episodes: int, seed: int, resume: bool, commit_every: int
+) -> HapticDatasetWriter:
+    """A new exploration dataset at `root`, or (`resume`) the existing one, checked to be the
+    same sponge sequence and simulation and to hold no more than `episodes`."""
     from hapticlog.robots.sim.scene import DEFAULT_PHYSICS_HZ, DEFAULT_TABLE_HEIGHT
 
     recording = {
@@ -181,25 +238,9 @@ def record_exploration(
                 f"{root} already holds a hapticlog dataset; pass --resume to continue it or choose a new --root"
             )
         writer = HapticDatasetWriter.create(root, "exploration", recording=recording, commit_every=commit_every)
-    start = writer.num_episodes
-    if start > episodes:
-        raise HapticlogError(f"{root} already holds {start} episodes, more than --episodes {episodes}")
-    t0 = time.perf_counter()
-    recorded = 0
-    interrupted = False
-    with writer, sigterm_as_interrupt():
-        try:
-            for index, episode in explore_episodes(seed, range(start, episodes), workers, gui=gui):
-                sponge = random_sponge(seed, index)
-                writer.add_episode(episode, sponge)
-                recorded += 1
-                if on_episode is not None:
-                    on_episode(index, episode, sponge)
-                if progress is not None:
-                    progress(start + recorded, episodes)
-        except KeyboardInterrupt:
-            interrupted = True
-    return RecordSummary(root, recorded, writer.num_episodes, time.perf_counter() - t0, interrupted)
+    if writer.num_episodes > episodes:
+        raise HapticlogError(f"{root} already holds {writer.num_episodes} episodes, more than --episodes {episodes}")
+    return writer
 
 
 # -- demonstrations ----------------------------------------------------------------------------

@@ -1,0 +1,1 @@
+"""Scale-out: the same work on a Ray cluster, results back in input order (docs/scale.md)."""
