@@ -125,6 +125,22 @@ def test_ordered_map_keeps_input_order_and_uses_both_nodes(cluster):
     assert len({node for _, node in out}) == 2
 
 
+def test_ordered_map_raises_the_functions_own_error_not_a_ray_wrapper(cluster):
+    from hapticlog.errors import HapticlogError
+    from hapticlog.scale.ray_map import ordered_map
+
+    def refuse(x: int) -> int:
+        if x == 5:
+            raise HapticlogError(f"item {x} is refused")
+        return x
+
+    results = ordered_map(refuse, range(12), address=cluster.address, block=2)
+    got = [next(results) for _ in range(4)]  # the blocks before the failing one arrive first
+    with pytest.raises(HapticlogError, match=r"^item 5 is refused$"):
+        next(results)
+    assert got == [0, 1, 2, 3]
+
+
 def test_cli_record_with_ray_env_var_matches_local_run(cluster, reference, tmp_path):
     root = tmp_path / "explore"
     done = subprocess.run(
@@ -175,20 +191,34 @@ def test_node_removed_mid_run_only_slows_the_run(cluster, reference, tmp_path):
     _assert_same(_read(tmp_path / "explore"), reference)
 
 
-def test_driver_killed_leaves_a_valid_dataset_and_resume_with_ray_finishes_it(cluster, reference, tmp_path):
+def _run_until(args: list[str], root: Path, committed: int, sig: int) -> subprocess.Popen:
+    """Start `args`, send `sig` once `root` holds `committed` episodes, wait for the end."""
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while _committed(root) < committed and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert proc.poll() is None, "the recording finished before the driver could be stopped"
+    proc.send_signal(sig)
+    proc.communicate(timeout=120)
+    return proc
+
+
+def test_driver_stopped_or_killed_leaves_a_valid_dataset_and_resume_with_ray_finishes_it(cluster, reference, tmp_path):
     root = tmp_path / "explore"
     args = [HL, "record", "explore", "--root", str(root), "-n", str(EPISODES), "--seed", str(SEED)]
-    args += ["--ray", cluster.address, "--block", "2"]
-    proc = subprocess.Popen([*args, "--commit-every", "4"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 300
-    while _committed(root) < 8 and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)
-    assert proc.poll() is None, "the recording finished before the driver could be killed"
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    before = _read(root)  # LeRobot reads what the killed driver left
-    assert 8 <= before["episodes"] < EPISODES
-    _assert_same(before, reference, before["episodes"])
+    args += ["--ray", cluster.address, "--block", "2", "--commit-every", "4"]
+    # SIGTERM: like Ctrl-C, everything received is committed, exit 130
+    stopped = _run_until(args, root, 4, signal.SIGTERM)
+    assert stopped.returncode == 130
+    first = _read(root)  # LeRobot reads what the stopped driver left
+    assert 4 <= first["episodes"] < EPISODES
+    _assert_same(first, reference, first["episodes"])
+    # SIGKILL of the resumed driver: at most the uncommitted episodes are lost
+    killed = _run_until([*args, "--resume"], root, first["episodes"] + 8, signal.SIGKILL)
+    assert killed.returncode == -signal.SIGKILL
+    second = _read(root)
+    assert first["episodes"] + 8 <= second["episodes"] < EPISODES
+    _assert_same(second, reference, second["episodes"])
 
     done = subprocess.run([*args, "--resume"], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr

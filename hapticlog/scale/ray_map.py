@@ -91,18 +91,21 @@ def ordered_map[T, R](
     block: int = DEFAULT_BLOCK,
     max_retries: int = DEFAULT_RETRIES,
     window: int | None = None,
+    cpus_per_task: int = 1,
 ) -> Iterator[R]:
     """Yield fn(item) for each item, in input order, computed as Ray tasks of `block` items on
-    the cluster at `address`. At most `window` blocks are in flight (default: twice the
-    cluster's CPUs). Closing the iterator early cancels what is still queued."""
+    the cluster at `address`, each task holding `cpus_per_task` of the cluster's CPUs (Ray sets
+    OMP_NUM_THREADS to match, e.g. for a torch training). At most `window` blocks are in flight
+    (default: twice the tasks the cluster runs at once). Closing the iterator early cancels what
+    is still queued."""
     if block < 1:
         raise HapticlogError(f"--ray block size must be at least 1, got {block}")
     import ray
 
     with ray_session(address):
-        task: Any = ray.remote(_run_block).options(max_retries=max_retries, num_cpus=1)
+        task: Any = ray.remote(_run_block).options(max_retries=max_retries, num_cpus=cpus_per_task)
         if window is None:
-            window = 2 * max(1, int(ray.cluster_resources().get("CPU", 1)))
+            window = 2 * max(1, int(ray.cluster_resources().get("CPU", 1)) // cpus_per_task)
         blocks = (list(b) for b in itertools.batched(items, block))
         pending: deque[Any] = deque(task.remote(fn, b) for b in itertools.islice(blocks, window))
         try:
