@@ -130,11 +130,12 @@ def local_cluster(nodes: int = 2, cpus: int = 1) -> Iterator[Any]:
     """A real Ray cluster of `nodes` nodes on this machine (Ray's `cluster_utils.Cluster`), bound
     to 127.0.0.1, yielded, then shut down with all its processes: for tests and scripts/bench_scale.py.
 
-    Call it before Ray is imported in this process: the environment variable set here makes Ray
+    Call it before Ray is imported in this process: the environment variables set here make Ray
     (in this process and in drivers started from it) resolve 127.0.0.1 to itself rather than to
-    the machine's network address.
+    the machine's network address, and keep its usage statistics off.
     """
     os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # a test cluster reports nowhere
     from ray.cluster_utils import Cluster
 
     # Token auth off: it would write ~/.ray/auth_token; this cluster only listens on loopback.
