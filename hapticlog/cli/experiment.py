@@ -41,6 +41,14 @@ def experiment(
         Path | None, typer.Option("--docs", help="Also copy results.json, the tables and the PNGs here.")
     ] = None,
     plan: Annotated[bool, typer.Option("--plan", help="Print the plan and its estimated time; run nothing.")] = False,
+    ray: Annotated[
+        str | None,
+        typer.Option(
+            "--ray",
+            envvar="HAPTICLOG_RAY",
+            help="Run each replicate as a task on this Ray cluster (an address, or auto); docs/scale.md.",
+        ),
+    ] = None,
     explore: Annotated[Path | None, typer.Option("--explore", help="previous: reuse this exploration dataset.")] = None,
     demos: Annotated[
         Path | None, typer.Option("--demos", help="previous: reuse this demonstration dataset (all 12 grid sponges).")
@@ -75,8 +83,8 @@ def experiment(
         "--lfd-epochs": lfd_epochs,
     }
     if config == "previous":
-        if plan:
-            raise HapticlogError("--plan is for the pre-registered configurations")
+        if plan or ray:
+            raise HapticlogError("--plan and --ray are for the pre-registered configurations")
         if replicates is not None:
             raise HapticlogError("--replicates is for the pre-registered configurations; previous uses --seeds")
         _previous(
@@ -108,7 +116,9 @@ def experiment(
         typer.echo(f"[experiment] the sensitivity grid: {len(cells)} cells, estimated {_hms(total)} here in all")
     for cell in cells:
         where = (out or Path("runs")) / cell.name if config == "grid" or out is None else out
-        results = run_cell(cell, where, workers=workers, say=typer.echo, replicates=replicates, plan_only=plan)
+        results = run_cell(
+            cell, where, workers=workers, say=typer.echo, replicates=replicates, plan_only=plan, ray=ray or None
+        )
         if results is not None:
             _finish_cell(results, where / "results", docs if config != "grid" else None)
 

@@ -142,10 +142,19 @@ def scaled_forces(config, stats: dict, forces: np.ndarray) -> np.ndarray:
     return out["observation.force"].reshape(len(forces), -1).float().numpy()
 
 
-def build_encoders(cell: Cell, pool_forces: np.ndarray, seeds: dict[str, int], workdir: Path) -> dict[str, Encoder]:
-    """pretrained_M for every M (step 1 on M pool explorations drawn for this replicate), the
-    untrained random encoder and PCA-5 (both with the M_max set's statistics). The oracle needs
-    labels, not explorations: see `oracle_posterior`."""
+def draw_subsets(cell: Cell, r: int, pool_forces: np.ndarray) -> dict[int, np.ndarray]:
+    """Replicate r's step-1 sets: for each M, M pool explorations drawn without replacement,
+    independently per M (not nested). Only these travel to wherever the replicate runs."""
+    rng = np.random.default_rng(replicate_seeds(r)["subsets"])
+    return {m: pool_forces[np.sort(rng.choice(len(pool_forces), size=m, replace=False))] for m in cell.m_values}
+
+
+def build_encoders(
+    cell: Cell, subsets: dict[int, np.ndarray], seeds: dict[str, int], workdir: Path
+) -> dict[str, Encoder]:
+    """pretrained_M for every M (step 1 on the replicate's M explorations), the untrained random
+    encoder and PCA-5 (both with the M_max set's statistics). The oracle needs labels, not
+    explorations: see `oracle_posterior`."""
     from sklearn.decomposition import PCA
 
     import lerobot_policy_haptic_lfd as plugin
@@ -153,15 +162,13 @@ def build_encoders(cell: Cell, pool_forces: np.ndarray, seeds: dict[str, int], w
     from hapticlog.train.checkpoints import load_checkpoint
     from hapticlog.train.core import init_policies
 
-    rng = np.random.default_rng(seeds["subsets"])
-    subsets = {m: np.sort(rng.choice(len(pool_forces), size=m, replace=False)) for m in cell.m_values}
     config = policy_config(cell)
     over = {**plugin.architecture_fields(cell.architecture), "hidden_dim": cell.hidden_dim}
     encoders: dict[str, Encoder] = {}
     for j, m in enumerate(cell.m_values):
         path = workdir / f"pretrain_M{m}"
         pretrain_batched(
-            [pool_forces[subsets[m]]],
+            [subsets[m]],
             [path],
             [seeds["init"] + j],
             epochs=cell.pretrain_epochs_for(m),
@@ -170,9 +177,9 @@ def build_encoders(cell: Cell, pool_forces: np.ndarray, seeds: dict[str, int], w
             progress=False,
         )
         policy, pre, _ = load_checkpoint(path)
-        stats = plugin.compute_stats(policy.config, forces=pool_forces[subsets[m]])  # what `pre` scales with
+        stats = plugin.compute_stats(policy.config, forces=subsets[m])  # what `pre` scales with
         encoders[f"{PRETRAINED}_{m}"] = Encoder(f"{PRETRAINED}_{m}", _policy_posterior(policy, pre), stats)
-    big = pool_forces[subsets[cell.m_max]]
+    big = subsets[cell.m_max]
     stats = plugin.compute_stats(config, forces=big)
     pre, _ = plugin.make_haptic_lfd_pre_post_processors(config, dataset_stats=stats)
     untrained = init_policies(config, [seeds["init"] + 101])[0].eval()
@@ -432,7 +439,7 @@ def probe_r2(z: np.ndarray, labels: np.ndarray) -> list[float]:
 # -- one replicate ---------------------------------------------------------------------------------
 
 
-def run_replicate(cell: Cell, r: int, pool_forces: np.ndarray, keep_profiles: bool = False, say=print) -> dict:
+def run_replicate(cell: Cell, r: int, subsets: dict[int, np.ndarray], keep_profiles: bool = False, say=print) -> dict:
     """Everything of replicate r, in memory (it writes nothing, so it can run on any machine): the
     record, and under "_arrays" (with keep_profiles) the force profiles and latents the figures
     draw. The caller saves it with `save_replicate`."""
@@ -451,7 +458,7 @@ def run_replicate(cell: Cell, r: int, pool_forces: np.ndarray, keep_profiles: bo
         lab = lab_data(cell, robot, seeds)
         stage("lab_data")
         with tempfile.TemporaryDirectory(prefix="hapticlog-replicate-") as work, torch_threads(1):
-            encoders = build_encoders(cell, pool_forces, seeds, Path(work))
+            encoders = build_encoders(cell, subsets, seeds, Path(work))
             stage("step1")
             motions, train_failures, joint_latents = generate_all(cell, encoders, lab, seeds)
             stage("step2")
@@ -546,18 +553,20 @@ def load_replicates(out: Path, replicates: int) -> dict[int, dict]:
     return found
 
 
-def ensure_pool(cell: Cell, out: Path, workers: int) -> np.ndarray:
+def ensure_pool(cell: Cell, out: Path, workers: int, ray: str | None = None) -> np.ndarray:
     """The sim pool: `pool_size` explorations on random sponges, recorded once (seed POOL_SEED)
-    as a hapticlog exploration dataset at out/data/pool, resumed if an earlier run stopped."""
+    as a hapticlog exploration dataset at out/data/pool, resumed if an earlier run stopped; on the
+    Ray cluster at `ray` when given."""
     from hapticlog.dataset.files import HAPTICLOG_META
     from hapticlog.dataset.reader import HapticDataset
     from hapticlog.record.recorder import record_exploration
 
     root = out / "data" / "pool"
+    where: dict[str, Any] = {"ray": ray, "workers": 1} if ray else {"workers": workers}
     if (root / HAPTICLOG_META).exists():
         ds = HapticDataset.open(root, "exploration")
         if ds.num_episodes < cell.pool_size:
-            record_exploration(root, cell.pool_size, POOL_SEED, workers=workers, resume=True)
+            record_exploration(root, cell.pool_size, POOL_SEED, resume=True, **where)
     else:
-        record_exploration(root, cell.pool_size, POOL_SEED, workers=workers)
+        record_exploration(root, cell.pool_size, POOL_SEED, **where)
     return HapticDataset.open(root, "exploration").exploration_forces(max_episodes=cell.pool_size)

@@ -80,18 +80,18 @@ def _hms(seconds: float) -> str:
     return f"{h} h {rem // 60:02d} min" if h else f"{rem // 60} min {rem % 60:02d} s"
 
 
-_POOL: np.ndarray | None = None  # the sim pool, inherited by forked workers (not pickled per task)
-
-
-def _replicate_task(task: tuple[Cell, int]) -> dict:
+def _replicate_task(task: tuple[Cell, int, dict[int, np.ndarray]]) -> dict:
+    """One replicate, in a worker process or a Ray task: a module-level function of a small item
+    (the cell, the replicate number, its step-1 explorations); the driver saves what it returns."""
     import signal
+    import threading
 
     from hapticlog.study.lab_study import run_replicate
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the pool; finished files stay
-    cell, r = task
-    assert _POOL is not None
-    return run_replicate(cell, r, _POOL, keep_profiles=(r == 0), say=lambda m: print(m, flush=True))
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the pool; finished files stay
+    cell, r, subsets = task
+    return run_replicate(cell, r, subsets, keep_profiles=(r == 0), say=lambda m: print(m, flush=True))
 
 
 def run_cell(
@@ -102,13 +102,16 @@ def run_cell(
     say: Callable[[str], None] = print,
     replicates: int | None = None,
     plan_only: bool = False,
+    ray: str | None = None,
 ) -> dict | None:
     """Run (or finish) the cell's replicates, then analyse and report. Returns results.json's
-    content; with plan_only, prints the plan and its estimated time and returns None, making nothing."""
-    global _POOL
+    content; with plan_only, prints the plan and its estimated time and returns None, making nothing.
+    With `ray` (a cluster address), each replicate is a Ray task (hapticlog.scale.ray_map); the
+    driver records the pool, sends each replicate its explorations and saves what comes back, in
+    replicate order, so the result is the one a local run gives."""
     from hapticlog.dataset.files import HAPTICLOG_META
     from hapticlog.dataset.reader import HapticDataset
-    from hapticlog.study.lab_study import ensure_pool, load_replicates
+    from hapticlog.study.lab_study import draw_subsets, ensure_pool, load_replicates
 
     out = Path(out)
     n_rep = cell.replicates if replicates is None else replicates
@@ -116,22 +119,29 @@ def run_cell(
     todo = [r for r in range(n_rep) if r not in done]
     pool_root = out / "data" / "pool"
     have = HapticDataset.open(pool_root, "exploration").num_episodes if (pool_root / HAPTICLOG_META).exists() else 0
-    say(plan_text(cell, todo, len(done), workers, max(0, cell.pool_size - have)))
+    say(
+        plan_text(cell, todo, len(done), workers, max(0, cell.pool_size - have))
+        + (f"\n[experiment] on the Ray cluster at {ray}" if ray else "")
+    )
     if plan_only:
         return None
     out.mkdir(parents=True, exist_ok=True)
     _check_same_cell(cell, out)
     t0 = time.perf_counter()
-    _POOL = ensure_pool(cell, out, workers)
-    say(f"[experiment] sim pool of {len(_POOL)} explorations ready ({time.perf_counter() - t0:.0f} s)")
+    pool = ensure_pool(cell, out, workers, ray)
+    say(f"[experiment] sim pool of {len(pool)} explorations ready ({time.perf_counter() - t0:.0f} s)")
     if todo:
-        tasks = [(cell, r) for r in todo]
-        if workers <= 1 or len(todo) == 1:
+        tasks = ((cell, r, draw_subsets(cell, r, pool)) for r in todo)
+        if ray:
+            from hapticlog.scale.ray_map import ordered_map
+
+            _collect(ordered_map(_replicate_task, tasks, address=ray, block=1), out, done, todo, say, t0)
+        elif workers <= 1 or len(todo) == 1:
             _collect(map(_replicate_task, tasks), out, done, todo, say, t0)
         else:
             ctx = multiprocessing.get_context("fork")
-            with ctx.Pool(min(workers, len(todo)), maxtasksperchild=1) as pool:
-                _collect(pool.imap_unordered(_replicate_task, tasks), out, done, todo, say, t0)
+            with ctx.Pool(min(workers, len(todo)), maxtasksperchild=1) as mp_pool:
+                _collect(mp_pool.imap_unordered(_replicate_task, tasks), out, done, todo, say, t0)
     records = [done[r] for r in sorted(done)]
     return report_cell(cell, out, records, seconds=time.perf_counter() - t0)
 
