@@ -124,16 +124,21 @@ def experiment(
 
 
 def _finish_cell(results: dict, results_dir: Path, docs: Path | None) -> None:
+    _show_and_copy(results_dir, "tables.md", docs)
+    typer.echo(f"results in {results_dir}; this run took {results['timing_s']['this_run']:.0f} s")
+
+
+def _show_and_copy(results_dir: Path, table: str, docs: Path | None) -> None:
+    """Print the run's table; with `docs`, copy its JSON, Markdown and PNG files there."""
     import shutil
 
-    typer.echo((results_dir / "tables.md").read_text())
+    typer.echo((results_dir / table).read_text())
     if docs is not None:
         docs.mkdir(parents=True, exist_ok=True)
         for path in results_dir.iterdir():
             if path.suffix in (".json", ".md", ".png"):
                 shutil.copy2(path, docs / path.name)
         typer.echo(f"copied results to {docs}")
-    typer.echo(f"results in {results_dir}; this run took {results['timing_s']['this_run']:.0f} s")
 
 
 def _previous(out, workers, docs, explore, demos, episodes, m_values, seeds, splits, pretrain_epochs, lfd_epochs):
@@ -189,13 +194,5 @@ def demo(
 
 
 def _finish(results: dict, results_dir: Path, docs: Path | None) -> None:
-    import shutil
-
-    typer.echo((results_dir / "results.md").read_text())
-    if docs is not None:
-        docs.mkdir(parents=True, exist_ok=True)
-        for path in results_dir.iterdir():
-            if path.suffix in (".json", ".md", ".png"):
-                shutil.copy2(path, docs / path.name)
-        typer.echo(f"copied results to {docs}")
+    _show_and_copy(results_dir, "results.md", docs)
     typer.echo(f"results in {results_dir}; total {results['timing_s']['total']:.0f} s ({results['timing_s']})")
