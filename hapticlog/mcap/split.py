@@ -1,8 +1,10 @@
 """Splitting the resampled frames into episodes and the whole import (`split_frames`,\n`convert_bag`, `bag_to_episode`).\n\n* Split (`split_frames`): the exploration (200 press + 200 lateral frames) starts at
   `explore_start` (seconds from t0) if given, else at the first `press` on the phase topic if the
-  bag has one, else at the first frame whose |fz| exceeds `contact_threshold` (N; the sensor must
-  be tared). A demonstration adds 2000 wipe frames starting at `demo_start` if given, else at the
-  first `wipe` on the phase topic, else right after the exploration. Kind "auto" means demo when
+  bag has one, else where the bag's own hapticlog metadata (kind, frames: `export mcap
+  --no-phase`) puts it, else at the first frame whose |fz| exceeds `contact_threshold` (N; the
+  sensor must be tared). A demonstration adds 2000 wipe frames starting at `demo_start` if given,
+  else at the first `wipe` on the phase topic (or the metadata's), else right after the
+  exploration. Kind "auto" means demo when
   the bag is long enough for one (or names a wipe start), exploration otherwise.
 * Checks: each topic keeps one frame_id; the wrench and pose frame_ids must be equal unless both
   are given explicitly; |position| <= 10 m (else probably millimetres); no NaN/inf.\n"""
@@ -82,11 +84,12 @@ def split_frames(
     demo_start: float | None = None,
     contact_threshold: float = DEFAULT_CONTACT_THRESHOLD_N,
     phase_marks: Iterable[tuple[int, str]] = (),
+    marks_from: str = "phase topic",
 ) -> tuple[Episode, str, dict, list[str]]:
     """Cut the resampled frames into an exploration (400) or demonstration (2400) episode.
 
     Returns (episode, kind, split description, notes). `explore_start`/`demo_start` are seconds
-    from the first grid frame.
+    from the first grid frame. `marks_from` names where `phase_marks` came from, for messages.
     """
     if kind not in KINDS:
         raise HapticlogError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}")
@@ -103,9 +106,9 @@ def split_frames(
     if explore_start is not None:
         e, how = _frame_at(explore_start, "--explore-start", n), "explore_start"
     elif (press := mark_frame("press")) is not None:
-        e, how = press, "phase topic"
+        e, how = press, marks_from
         if not 0 <= e < n:
-            raise HapticlogError(f"the phase topic starts the press at frame {e}, outside the {n} recorded frames")
+            raise HapticlogError(f"the {marks_from} starts the press at frame {e}, outside the {n} recorded frames")
     else:
         if not (np.isfinite(contact_threshold) and contact_threshold > 0):
             raise HapticlogError(f"the contact threshold must be a positive force in N, got {contact_threshold}")
@@ -123,7 +126,7 @@ def split_frames(
     if demo_start is not None:
         d, dhow = _frame_at(demo_start, "--demo-start", n), "demo_start"
     elif mark_frame("wipe") is not None:
-        d, dhow = mark_frame("wipe"), "phase topic"
+        d, dhow = mark_frame("wipe"), marks_from
     if kind == "auto":
         kind = "demo" if d is not None or n - e >= DEMO_FRAMES else "exploration"
     if kind == "demo" and d is None:
@@ -212,13 +215,15 @@ def convert_bag(
         raw, sensor_to_tool, wrench_frame is not None and pose_frame is not None
     )
     res = resample(raw, max_gap=max_gap)
+    marks, marks_from, layout_notes = _phase_marks(raw, res, phase_topic)
     episode, kind, split, split_notes = split_frames(
         res,
         kind=kind,
         explore_start=explore_start,
         demo_start=demo_start,
         contact_threshold=contact_threshold,
-        phase_marks=raw.phase_marks,
+        phase_marks=marks,
+        marks_from=marks_from,
     )
     meta = {
         "source_file": Path(path).name,
@@ -232,8 +237,34 @@ def convert_bag(
         "wrench_to_world": applied,
         **split,
     }
-    notes = raw.notes + frame_notes + res.notes + split_notes
+    notes = raw.notes + frame_notes + res.notes + layout_notes + split_notes
     return BagImport(episode, kind, notes, meta, bag_sponge(raw.metadata, path))
+
+
+METADATA_RULE = "bag's hapticlog metadata"
+
+
+def _phase_marks(raw: RawStreams, res: Resampled, phase_topic: str | None) -> tuple[list, str, list[str]]:
+    """The phase marks to split by: the phase topic's; else, for a bag `export mcap --no-phase`
+    wrote, its hapticlog metadata's layout (`frames` on the grid from frame 0: an exploration, or
+    an exploration then the wipe), so the round trip keeps the episode; else none (contact rule).
+    `--ignore-phase-topic` (phase_topic None) ignores the metadata too."""
+    if raw.phase_marks or phase_topic is None:
+        return list(raw.phase_marks), "phase topic", []
+    meta = raw.metadata.get("hapticlog", {})
+    try:
+        frames, kind = json.loads(meta["frames"]), json.loads(meta["kind"])
+    except (KeyError, ValueError):
+        return [], "phase topic", []
+    if frames not in (EXPLORATION_FRAMES, DEMO_FRAMES):
+        return [], "phase topic", []
+    rule = f"{METADATA_RULE} (kind {kind}, {frames} frames)"
+    if len(res) != frames:  # not the file export wrote (cut or extended): fall back, and say so
+        return [], "phase topic", [f"the {rule} does not match the {len(res)} frames it holds; split by contact"]
+    marks = [(res.t0_ns, "press")]
+    if frames == DEMO_FRAMES:
+        marks.append((res.t0_ns + EXPLORATION_FRAMES * FRAME_NS, "wipe"))
+    return marks, rule, []
 
 
 def _wrench_in_world(
