@@ -66,3 +66,71 @@ def test_a_bag_without_phase_topic_is_split_by_its_hapticlog_metadata(demo, tmp_
     _ok(["import", "mcap", str(bag), "--root", str(tmp_path / "c"), "--ignore-phase-topic", "--kind", "exploration"])
     rule = HapticDataset.open(tmp_path / "c").sponge_records[0]["source"]["explore_start_rule"]
     assert rule.startswith("first contact"), rule
+
+
+# -- 8: merge and select keep the recording details; appends are checked against them --------
+
+
+def test_select_and_merge_keep_the_recording_details_the_appends_check(demo, tmp_path):
+    picked = tmp_path / "picked"
+    assert "selected 1 episode of" in _ok(["dataset", "select", str(demo), "--out", str(picked), "--episodes", "0"])
+    source = json.loads((demo / "meta/hapticlog.json").read_text())["recording"]
+    kept = json.loads((picked / "meta/hapticlog.json").read_text())["recording"]
+    for key in ("seed", "robot", "table_height"):
+        assert kept[key] == source[key], key
+    assert kept["selected_from"] == str(demo) and kept["episodes"] == [0]
+    # an append with another seed is refused as on the source (it was silently accepted)
+    with pytest.raises(HapticlogError, match="recorded with --seed 0, not 3"):
+        record_demos(picked, [GRID["k2-f2"]], seed=3)
+    assert HapticDataset.open(picked).num_episodes == 1
+
+    # merged: agreed details kept, a differing seed kept per source (so appends still compare)
+    other = write_dataset(
+        tmp_path / "other",
+        "demo",
+        [HapticDataset.open(demo).episode(0)],
+        [GRID["k2-f2"]],
+        extra_meta={**source, "seed": 5},
+    )
+    merged = tmp_path / "merged"
+    assert "merged 2 episodes" in _ok(["dataset", "merge", str(demo), str(other), "--out", str(merged)])
+    rec = json.loads((merged / "meta/hapticlog.json").read_text())["recording"]
+    assert rec["seed"] == [0, 5] and rec["table_height"] == source["table_height"] and rec["robot"] == source["robot"]
+    with pytest.raises(HapticlogError, match=r"recorded with --seed \[0, 5\], not 0"):
+        record_demos(merged, [GRID["k3-f3"]], seed=0)
+
+    # another table: refused in one line, nothing written
+    tall = write_dataset(
+        tmp_path / "tall", "demo", [HapticDataset.open(demo).episode(0)], [GRID["k2-f2"]],
+        extra_meta={**source, "table_height": source["table_height"] + 0.1},
+    )  # fmt: skip
+    message = _refused(["dataset", "merge", str(demo), str(tall), "--out", str(tmp_path / "n")])
+    assert "table_height" in message and "one set-up" in message
+    assert not (tmp_path / "n").exists()
+
+
+def test_resuming_a_selected_exploration_is_refused(tmp_path):
+    record_exploration(tmp_path / "e", 2, seed=4)
+    _ok(["dataset", "select", str(tmp_path / "e"), "--out", str(tmp_path / "s"), "--episodes", "1"])
+    assert json.loads((tmp_path / "s/meta/hapticlog.json").read_text())["recording"]["seed"] == 4
+    # its one episode is seed 4's episode 1, so continuing "seed 4" would record episode 1 again
+    with pytest.raises(HapticlogError, match="made by `hapticlog dataset select`"):
+        record_exploration(tmp_path / "s", 3, seed=4, resume=True)
+    assert HapticDataset.open(tmp_path / "s").num_episodes == 1
+
+
+# -- 9: select/merge never write inside a dataset -----------------------------------------------
+
+
+@pytest.mark.parametrize("where", ["meta/x", "data/chunk-000/x", "x"])
+def test_select_out_inside_its_source_is_refused(demo, where):
+    before = sorted(p.relative_to(demo) for p in demo.rglob("*"))
+    message = _refused(["dataset", "select", str(demo), "--out", str(demo / where), "--episodes", "0"])
+    assert "inside the dataset" in message and str(demo) in message
+    assert sorted(p.relative_to(demo) for p in demo.rglob("*")) == before  # not even a staging folder
+
+
+def test_merge_out_inside_a_source_is_refused(demo):
+    message = _refused(["dataset", "merge", str(demo), str(demo), "--out", str(demo / "meta/m")])
+    assert "inside the dataset" in message
+    assert not (demo / "meta/m").exists()

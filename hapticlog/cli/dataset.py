@@ -13,6 +13,10 @@ app = typer.Typer(no_args_is_help=True, help="Summarise, merge and select haptic
 _OUT = typer.Option("--out", help="The new dataset's folder (must not exist or be empty).")
 
 
+def _episodes(n: int) -> str:
+    return f"{n} episode{'' if n == 1 else 's'}"
+
+
 @app.command("info")
 def info_cmd(root: Annotated[Path, typer.Argument(help="A hapticlog dataset folder.")]) -> None:
     """Print a summary: kind, episodes, frames, sponges, where the labels come from, size."""
@@ -31,7 +35,7 @@ def merge_cmd(
     from hapticlog.dataset.edit import merge
 
     n = merge(roots, out)
-    typer.echo(f"merged {n} episodes from {len(roots)} datasets into {out}")
+    typer.echo(f"merged {_episodes(n)} from {len(roots)} datasets into {out}")
 
 
 @app.command("select")
@@ -48,4 +52,4 @@ def select_cmd(
     from hapticlog.sponges import parse_sponges
 
     n = select(root, out, episodes, parse_sponges(sponges) if sponges is not None else None)
-    typer.echo(f"selected {n} episodes of {root} into {out}")
+    typer.echo(f"selected {_episodes(n)} of {root} into {out}")

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections import Counter
 from pathlib import Path
 
-from hapticlog.dataset.files import a_dataset
+from hapticlog.dataset.files import a_dataset, refuse_inside_dataset
 from hapticlog.dataset.reader import HapticDataset
 from hapticlog.errors import HapticlogError
 from hapticlog.sponges import Sponge
@@ -19,19 +19,53 @@ from hapticlog.sponges import Sponge
 _LABEL_KEYS = ("episode_index", "stiffness", "lateral_friction", "spinning_friction", "name")
 
 
+# What a dataset was recorded on: sources that disagree on one of these are not merged (the view
+# draws one table, the append checks compare one value); other recording details that disagree
+# (a seed, a topic) are kept as the list of each source's value, so an append still compares.
+SETUP_KEYS = ("robot", "table_height", "physics_hz", "sampling")
+# this dataset's own provenance, written afresh (and "episodes", an exploration's --episodes target)
+_OWN_KEYS = ("merged_from", "selected_from", "episodes")
+
+
 def _write(out: Path, kind: str, picked: list[tuple[HapticDataset, int]], recording: dict) -> int:
     from hapticlog.dataset.writer import HapticDatasetWriter
 
-    with HapticDatasetWriter.create(out, kind, recording=recording, commit_every=max(1, len(picked))) as writer:
+    refuse_inside_dataset(out, "the new dataset")  # the sources are only read: never write among their files
+    with HapticDatasetWriter.create(
+        out, kind, recording=recording, commit_every=max(1, len(picked)), flag="--out"
+    ) as writer:
         for ds, i in picked:
             extra = {k: v for k, v in ds.sponge_records[i].items() if k not in _LABEL_KEYS}
             writer.add_episode(ds.episode(i), ds.sponges[i], {**extra, "copied_from": [str(ds.root), i]})
     return len(picked)
 
 
+def _details(ds: HapticDataset) -> dict:
+    details = {k: v for k, v in ds.meta.get("recording", {}).items() if k not in _OWN_KEYS}
+    if not details and ds.info.get("robot_type") not in (None, "unknown"):
+        details["robot"] = ds.info["robot_type"]  # meta/hapticlog.json dropped by LeRobot's tools, robot_type kept
+    return details
+
+
 def _recording(sources: list[HapticDataset], how: dict) -> dict:
-    robots = {str(ds.meta.get("recording", {}).get("robot") or ds.info.get("robot_type")) for ds in sources}
-    return {**({"robot": robots.pop()} if len(robots) == 1 else {}), **how}
+    """The new dataset's recording details: the sources' own (seed, robot, table height, ...), so
+    later appends are checked against them as against the sources; a source that does not record
+    a detail (a LeRobot-edited copy) does not count against the others."""
+    each = [_details(ds) for ds in sources]
+    kept: dict = {}
+    for key in dict.fromkeys(k for d in each for k in d):
+        known = [(ds.root, d[key]) for ds, d in zip(sources, each, strict=True) if key in d]
+        if all(v == known[0][1] for _, v in known):
+            kept[key] = known[0][1]
+        elif key in SETUP_KEYS:
+            (a, va), (b, vb) = known[0], next(x for x in known if x[1] != known[0][1])
+            raise HapticlogError(
+                f"{a} was recorded with {key} {va!r} but {b} with {vb!r}: a dataset describes one set-up, "
+                "so only datasets recorded alike can be merged (nothing was written)"
+            )
+        else:
+            kept[key] = [d.get(key) for d in each]
+    return {**kept, **how}
 
 
 def merge(roots: list[Path], out: Path) -> int:

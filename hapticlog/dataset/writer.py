@@ -118,13 +118,15 @@ class HapticDatasetWriter:
         repo_id: str | None = None,
         recording: dict | None = None,
         commit_every: int = 50,
+        flag: str = "--root",
     ) -> HapticDatasetWriter:
+        """A new dataset at `root`; `flag` is the option that named it, for the refusal."""
         if kind not in KINDS:
             raise HapticlogError(f"unknown dataset kind {kind!r}; expected one of {', '.join(KINDS)}")
         root = Path(root)
         if root.exists() and (not root.is_dir() or any(root.iterdir())):
             raise HapticlogError(
-                f"{root} already exists and is not empty; choose a new --root (nothing in it was touched)"
+                f"{root} already exists and is not empty; choose a new {flag} (nothing in it was touched)"
             )
         # Built under a temporary name, locked, then renamed into place: a crash never leaves a
         # half-made dataset at `root`, and of two processes creating it at once one gets it and

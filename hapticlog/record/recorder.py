@@ -220,6 +220,12 @@ def _open_exploration_writer(
             raise HapticlogError(f"--resume: no dataset at {root} to continue")
         meta = read_hapticlog_meta(root)
         prior = meta.get("recording", {})
+        made_by = "merge" if "merged_from" in prior else "select" if "selected_from" in prior else None
+        if made_by is not None:
+            raise HapticlogError(
+                f"--resume: {root} was made by `hapticlog dataset {made_by}`, so its episodes are not one --seed's "
+                "sponge sequence to continue; record into a new --root and merge the two"
+            )
         if prior.get("seed") != seed:
             raise HapticlogError(
                 f"--resume: {root} was recorded with --seed {prior.get('seed')}, not {seed}; "
