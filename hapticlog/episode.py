@@ -37,7 +37,9 @@ FEATURES = {
 
 @dataclasses.dataclass
 class Episode:
-    force: np.ndarray  # (T, 6) N and N·m, sensor frame (see docs/simulation.md)
+    # (T, 6) N and N·m: the wrench by the environment on the sponge in world-aligned axes (+z the
+    # table normal, up), the torque about the F/T sensor's origin on the flange face (docs/simulation.md)
+    force: np.ndarray
     state: np.ndarray  # (T, 3) measured end-effector position, m, world frame
     action: np.ndarray  # (T, 3) commanded end-effector position, m, world frame
     phase: np.ndarray  # (T,) int index into PHASES

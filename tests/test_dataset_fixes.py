@@ -134,3 +134,70 @@ def test_merge_out_inside_a_source_is_refused(demo):
     message = _refused(["dataset", "merge", str(demo), str(demo), "--out", str(demo / "meta/m")])
     assert "inside the dataset" in message
     assert not (demo / "meta/m").exists()
+
+
+# -- 10: an imported bag's torque is about the sensor origin, as the recorded datasets' ---------
+
+
+def _static_tool_bag(path, force_world, tilt_deg: float, lever: float):
+    """A rosbags-written bag (not hapticlog's writer): a tool tilted `tilt_deg` about x, the F/T
+    sensor `lever` m up the tool axis from the tool point (as the sim's flange face is above the
+    sponge face), turned 90° about z, pressed with `force_world` at the tool point. The sensor
+    publishes in its own frame the force and the torque about its own origin."""
+    from scipy.spatial.transform import Rotation
+    from test_mcap import TS, write_rosbag
+
+    T = TS.types
+    V = T["geometry_msgs/msg/Vector3"]
+    t0 = 1_700_000_000_000_000_000
+    r_wt = Rotation.from_euler("x", tilt_deg, degrees=True)
+    r_ts = Rotation.from_euler("z", 90, degrees=True)
+    mount = np.array([0.0, 0.0, lever])
+    f_w = np.asarray(force_world, dtype=float)
+    tau_w = np.cross(r_wt.apply(-mount), f_w)  # the force acts at the tool point, -lever from the sensor
+    f_s, tau_s = (r_wt * r_ts).inv().apply(f_w), (r_wt * r_ts).inv().apply(tau_w)
+    q = r_wt.as_quat()
+
+    def header(t, frame):
+        return T["std_msgs/msg/Header"](
+            stamp=T["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9), frame_id=frame
+        )
+
+    records = []
+    for i in range(500):
+        t = t0 + i * 10_000_000
+        wrench = T["geometry_msgs/msg/Wrench"](force=V(*f_s), torque=V(*tau_s))
+        records.append((t, "/ft_sensor/wrench", "geometry_msgs/msg/WrenchStamped", T["geometry_msgs/msg/WrenchStamped"](header=header(t, "ft_sensor"), wrench=wrench)))  # fmt: skip
+        pose = T["geometry_msgs/msg/Pose"](
+            position=T["geometry_msgs/msg/Point"](x=0.5, y=0.0, z=0.1),
+            orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
+        )
+        records.append((t, "/ee_pose", "geometry_msgs/msg/PoseStamped", T["geometry_msgs/msg/PoseStamped"](header=header(t, "world"), pose=pose)))  # fmt: skip
+    mq = r_ts.as_quat()
+    tf = T["geometry_msgs/msg/TransformStamped"](
+        header=header(t0, "tool0"),
+        child_frame_id="ft_sensor",
+        transform=T["geometry_msgs/msg/Transform"](
+            translation=V(*mount), rotation=T["geometry_msgs/msg/Quaternion"](x=mq[0], y=mq[1], z=mq[2], w=mq[3])
+        ),
+    )
+    records.append((t0, "/tf_static", "tf2_msgs/msg/TFMessage", T["tf2_msgs/msg/TFMessage"](transforms=[tf])))
+    records.sort(key=lambda r: r[0])
+    return write_rosbag(path, records), tau_w
+
+
+def test_imported_torque_is_about_the_sensor_origin_like_the_sims(tmp_path):
+    from hapticlog.robots.sim.scene import SPONGE_SIZE
+
+    force = (-3.0, 1.0, 12.0)  # friction against +x sliding plus a press, at the sponge face
+    bag, tau_sensor = _static_tool_bag(tmp_path / "bag", force, tilt_deg=20.0, lever=SPONGE_SIZE[2])
+    _ok(["import", "mcap", str(bag), "--root", str(tmp_path / "d"), "--sponge", "k1-f1", "--kind", "exploration"])
+    ds = HapticDataset.open(tmp_path / "d")
+    wrench = ds.episode(0).force
+    np.testing.assert_allclose(wrench[:, :3], np.broadcast_to(force, (len(wrench), 3)), atol=1e-4)
+    # the sim's convention: a friction fx at the sponge face, 4 cm below the sensor, is a torque
+    # ty = -h fx about it (docs/simulation.md); before the fix the import moved the torque to the
+    # tool point, where this force has none
+    np.testing.assert_allclose(wrench[:, 3:], np.broadcast_to(tau_sensor, (len(wrench), 3)), atol=1e-4)
+    assert np.abs(tau_sensor).max() > 0.1
+    assert ds.sponge_records[0]["source"]["wrench_to_world"]["torque_about"] == "sensor origin"

@@ -88,7 +88,7 @@ def _mount():
 
 
 def _truth(t) -> np.ndarray:
-    """(N, 6) world wrench, torque about the tool point: a press with a slow lateral swing."""
+    """(N, 6) world wrench, torque about the sensor origin (as every dataset): a press with a slow lateral swing."""
     t = np.asarray(t, dtype=float)
     force = np.stack([1.5 * np.sin(2 * np.pi * 0.3 * t), np.full_like(t, -0.8), -12.0 - 3.0 * np.sin(np.pi * t)], 1)
     torque = np.stack([np.full_like(t, 0.2), -0.1 * np.cos(t), np.full_like(t, 0.05)], 1)
@@ -118,7 +118,7 @@ def _tilted_bag(path, *, tf_static: bool, seconds: float = 5.0):
     f_tool = r_wt.inv().apply(world[:, :3])
     tau_tool = r_wt.inv().apply(world[:, 3:])
     f_s = r_ts.inv().apply(f_tool)
-    tau_s = r_ts.inv().apply(tau_tool - np.cross(MOUNT_XYZ, f_tool))
+    tau_s = r_ts.inv().apply(tau_tool)
     for t, f, tau in zip(tw, f_s, tau_s, strict=True):
         msg = T["geometry_msgs/msg/WrenchStamped"](
             header=header(int(t), "ft_sensor"),

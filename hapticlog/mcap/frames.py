@@ -5,12 +5,16 @@ With the sensor's mounting transform on the tool (`/tf_static` in the bag: the t
 child is the wrench's frame_id; else `--sensor-to-tool x,y,z,qx,qy,qz,qw`) and the tool's
 orientation from the pose topic, each wrench sample (f_s, tau_s) becomes
 
-    f_tool   = R_ts f_s                      tau_tool = R_ts tau_s + p_ts x f_tool
-    f_world  = R_wt(t) f_tool                tau_world = R_wt(t) tau_tool
+    f_world  = R_wt(t) R_ts f_s              tau_world = R_wt(t) R_ts tau_s
 
-so the force is in world axes and the torque is taken about the tool point (the pose's position,
-the end-effector) instead of the sensor's origin. R_wt(t) is the pose orientation slerped to the
-wrench sample's own stamp (scipy's Slerp), before the wrench is resampled.
+so force and torque are in world axes, the torque still about the sensor's origin: that is the
+reference point of every hapticlog dataset (the sim's and the lab scene's sensor sits on the
+flange face and reports the torque about it, docs/simulation.md), so an imported bag and a
+recorded episode mean the same torque. Moving it to the tool point (the pose's position, the
+sponge face 4 cm below the flange in the sim) would add p x f, a 4 cm lever arm the recorded
+data does not have. The mount's translation is therefore only recorded, not applied. R_wt(t) is
+the pose orientation slerped to the wrench sample's own stamp (scipy's Slerp), before the
+wrench is resampled.
 """
 
 from __future__ import annotations
@@ -79,8 +83,8 @@ def mount_from_tf_static(
 def wrench_to_world(
     t_ns: np.ndarray, wrench: np.ndarray, pose_t_ns: np.ndarray, pose_quat: np.ndarray, mount: Mount
 ) -> np.ndarray:
-    """(N, 6) wrench samples in the sensor frame at `t_ns` -> world axes, torque about the tool
-    point (module doc). `pose_quat` (M, 4) x, y, z, w at `pose_t_ns`, sorted."""
+    """(N, 6) wrench samples in the sensor frame at `t_ns` -> world axes, torque still about the
+    sensor origin (module doc). `pose_quat` (M, 4) x, y, z, w at `pose_t_ns`, sorted."""
     from scipy.spatial.transform import Rotation, Slerp
 
     norms = np.linalg.norm(pose_quat, axis=1)
@@ -90,13 +94,11 @@ def wrench_to_world(
             f"the pose orientation at {int(pose_t_ns[bad[0]])} ns is not a unit quaternion ({pose_quat[bad[0]].tolist()}), "
             "so the wrench cannot be rotated into world axes"
         )
-    r_ts = Rotation.from_quat(mount.quat)
     if len(pose_t_ns) == 1:
         r_wt = Rotation.from_quat(np.repeat(pose_quat, len(t_ns), axis=0))
     else:
         # outside the pose's time span the sample is dropped by the resampling anyway: clamp
         t = np.clip(t_ns, pose_t_ns[0], pose_t_ns[-1]).astype(np.float64)
         r_wt = Slerp(pose_t_ns.astype(np.float64), Rotation.from_quat(pose_quat))(t)
-    f_tool = r_ts.apply(wrench[:, :3])
-    tau_tool = r_ts.apply(wrench[:, 3:]) + np.cross(np.asarray(mount.xyz), f_tool)
-    return np.concatenate([r_wt.apply(f_tool), r_wt.apply(tau_tool)], axis=1)
+    r_ws = r_wt * Rotation.from_quat(mount.quat)
+    return np.concatenate([r_ws.apply(wrench[:, :3]), r_ws.apply(wrench[:, 3:])], axis=1)

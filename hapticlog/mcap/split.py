@@ -295,11 +295,11 @@ def _wrench_in_world(
         "from_frame": sensor,
         "to_frame": raw.pose.frame_id,
         "mount": mount.to_json(),
-        "torque_about": "tool point",
+        "torque_about": "sensor origin",
     }
     note = (
         f"rotated the wrench from {sensor!r} into {raw.pose.frame_id!r} axes with the pose orientation and the "
-        f"sensor mount from {mount.source} (torque about the tool point)"
+        f"sensor mount from {mount.source} (torque about the sensor origin, as recorded datasets)"
     )
     return dataclasses.replace(raw, wrench=wrench), applied, [note]
 
