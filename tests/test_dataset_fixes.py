@@ -201,3 +201,18 @@ def test_imported_torque_is_about_the_sensor_origin_like_the_sims(tmp_path):
     np.testing.assert_allclose(wrench[:, 3:], np.broadcast_to(tau_sensor, (len(wrench), 3)), atol=1e-4)
     assert np.abs(tau_sensor).max() > 0.1
     assert ds.sponge_records[0]["source"]["wrench_to_world"]["torque_about"] == "sensor origin"
+
+
+# -- 11: tasks rewritten in place by lerobot-edit-dataset modify_tasks ---------------------------
+
+
+def test_a_dataset_whose_tasks_lerobot_rewrote_says_how_to_recover(demo, tmp_path):
+    from lerobot.datasets import LeRobotDataset
+    from lerobot.datasets.dataset_tools import modify_tasks
+
+    copy = tmp_path / "edited"
+    shutil.copytree(demo, copy)
+    modify_tasks(LeRobotDataset("local/edited", root=copy), new_task="wipe the table")  # in place, as the CLI
+    message = _refused(["dataset", "info", str(copy)])
+    assert "unknown task 'wipe the table'" in message
+    assert "modify_tasks" in message and "backup" in message and "\n" not in message

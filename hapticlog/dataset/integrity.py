@@ -436,5 +436,12 @@ def read_task_names(root: Path) -> list[str]:
         names[idx] = task
     unknown = [t for t in names if t not in PHASES]
     if unknown:
-        raise HapticlogError(f"{root}: unknown task {unknown[0]!r}; hapticlog tasks are {', '.join(PHASES)}")
+        # what `lerobot-edit-dataset --operation.type modify_tasks` leaves: it rewrites every frame's task
+        # in place (ignoring --new_root), one task per episode, so the per-frame phases are gone
+        raise HapticlogError(
+            f"{root}: unknown task {unknown[0]!r}; hapticlog tasks are the per-frame phases {', '.join(PHASES)}, "
+            "which `lerobot-edit-dataset --operation.type modify_tasks` overwrites in place (it cannot put "
+            "per-frame tasks back, and `hapticlog dataset select` cannot read the result): restore the dataset "
+            "from a backup or copy made before the edit"
+        )
     return names
