@@ -130,13 +130,14 @@ def random_sponge(seed: int, index: int) -> Sponge:
     )
 
 
-def parse_sponges(spec: str) -> list[Sponge]:
+def parse_sponges(spec: str, *, many: bool = True) -> list[Sponge]:
     """`all`, or a comma-separated list of grid names (`k1-f1,k4-f3`) and custom sponges written
     `k=300:mu=1.5:spin=0.4` (spin optional, default a quarter of mu). A bad spec is a
     HapticlogError naming the offending item. A sponge listed twice (the same values, under any
-    name or none, or the same name) is refused: it would count one demonstration twice or record it twice."""
+    name or none, or the same name) is refused: it would count one demonstration twice or record it twice.
+    `many=False` (an option naming one sponge) does not take or suggest `all`."""
     try:
-        sponges = _parse_sponges(spec)
+        sponges = _parse_sponges(spec, many)
     except ValueError as err:
         raise HapticlogError(str(err)) from None
     seen: set = set()
@@ -151,15 +152,15 @@ def parse_sponges(spec: str) -> list[Sponge]:
 
 
 def parse_one_sponge(spec: str, option: str = "--sponge") -> Sponge:
-    sponges = parse_sponges(spec)
+    sponges = parse_sponges(spec, many=False)
     if len(sponges) != 1:
         raise HapticlogError(f"{option} must name exactly one sponge, got {len(sponges)} from {spec!r}")
     return sponges[0]
 
 
-def _parse_sponges(spec: str) -> list[Sponge]:
+def _parse_sponges(spec: str, many: bool) -> list[Sponge]:
     spec = spec.strip()
-    if spec == "all":
+    if spec == "all" and many:
         return list(GRID.values())
     out: list[Sponge] = []
     for item in filter(None, (s.strip() for s in spec.split(","))):
@@ -168,8 +169,9 @@ def _parse_sponges(spec: str) -> list[Sponge]:
         elif "=" in item:
             out.append(_parse_custom(item))
         else:
+            every = "'all', " if many else ""  # an option naming one sponge cannot take 'all'
             raise ValueError(
-                f"unknown sponge {item!r}: use a grid name ({', '.join(GRID)}), 'all', "
+                f"unknown sponge {item!r}: use a grid name ({', '.join(GRID)}), {every}"
                 "or custom values like k=300:mu=1.5:spin=0.4"
             )
     if not out:

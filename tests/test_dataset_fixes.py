@@ -216,3 +216,19 @@ def test_a_dataset_whose_tasks_lerobot_rewrote_says_how_to_recover(demo, tmp_pat
     message = _refused(["dataset", "info", str(copy)])
     assert "unknown task 'wipe the table'" in message
     assert "modify_tasks" in message and "backup" in message and "\n" not in message
+
+
+# -- 12: messages ---------------------------------------------------------------------------------
+
+
+def test_one_sponge_options_do_not_suggest_all_and_out_is_named(demo, tmp_path):
+    bag = tmp_path / "b.mcap"
+    _ok(["export", "mcap", str(demo), "--episode", "0", "--out", str(bag)])
+    typo = _refused(["import", "mcap", str(bag), "--root", str(tmp_path / "x"), "--sponge", "k9"])
+    assert "unknown sponge 'k9'" in typo and "'all'" not in typo
+    every = _refused(["import", "mcap", str(bag), "--root", str(tmp_path / "x"), "--sponge", "all"])
+    assert "unknown sponge 'all'" in every and "'all'" not in every.replace("unknown sponge 'all'", "")
+    with pytest.raises(HapticlogError, match="'all'"):  # a list of sponges may be 'all'
+        parse_sponges("k9")
+    existing = _refused(["dataset", "select", str(demo), "--out", str(demo.parent), "--episodes", "0"])
+    assert "choose a new --out" in existing
