@@ -98,16 +98,17 @@ def test_lerobot_record_writes_hapticlogs_schema_and_demonstration(lerobot_demo,
     # hapticlog reads it as a demonstration dataset, sponge label included, with nothing added
     got = HapticDataset.open(lerobot_demo, "demo")
     assert [s.name for s in got.sponges] == [SPONGE]
-    assert got.episode_lengths()[0] >= DEMO_FRAMES
+    assert ds.meta.episodes["length"][0] == DEMO_FRAMES + 1  # one more: the observation after the last action
+    assert list(got.episode_lengths()) == [DEMO_FRAMES]
     assert not (lerobot_demo / "meta/hapticlog.json").exists()
 
-    # ... and it is hapticlog's own recording of that sponge and seed, one frame later (LeRobot
-    # stores the observation read before each frame's action)
+    # ... and it is hapticlog's own recording of that sponge and seed: LeRobot stores the
+    # observation read before each frame's action, and hapticlog reads observation k+1 as frame k
     record_demos(tmp_path / "hl", [GRID[SPONGE]], seed=SEED)
     want = HapticDataset.open(tmp_path / "hl", "demo").episode(0)
     ep = got.episode(0)
-    np.testing.assert_array_equal(ep.state[1:DEMO_FRAMES], want.state[: DEMO_FRAMES - 1])
-    np.testing.assert_array_equal(ep.force[1:DEMO_FRAMES], want.force[: DEMO_FRAMES - 1])
+    np.testing.assert_array_equal(ep.state, want.state)
+    np.testing.assert_array_equal(ep.force, want.force)
     np.testing.assert_array_equal(ep.action[:400], want.action[:400])  # the exploration commands
 
 
@@ -271,8 +272,8 @@ def test_lerobot_train_trains_on_a_lerobot_record_recording(step2_inputs, lerobo
     tmp, encoder, demos = step2_inputs
     proc = _lerobot_train(tmp, f"--dataset.root={demos}", "--steps=1", f"--output_dir={tmp / 'no_enc'}")
     assert proc.returncode != 0 and "pass --policy.pretrained_encoder=DIR" in proc.stderr
-    # the demonstrator ends lerobot-record's episode after frame 2399, whatever --dataset.episode_time_s
-    assert list(LeRobotDataset("local/demos", root=lerobot_demo).meta.episodes["length"]) == [DEMO_FRAMES]
+    # the demonstrator ends lerobot-record's episode after frame 2400, whatever --dataset.episode_time_s
+    assert list(LeRobotDataset("local/demos", root=lerobot_demo).meta.episodes["length"]) == [DEMO_FRAMES + 1]
     out = tmp / "from_lerobot_record"
     proc = _lerobot_train(
         tmp,
@@ -402,7 +403,7 @@ def test_lerobot_record_runs_the_policy_as_hapticlog_replay_does(step2_inputs):
         "--play_sounds=false",
         tmp=tmp,
     )
-    got = HapticDataset.open(root).episode(0)
+    got = HapticDataset.open(root, "replay").episode(0)  # a policy run, not a demonstration
     arm = make_robot_from_spec("sim")
     arm.connect()
     try:
@@ -410,9 +411,8 @@ def test_lerobot_record_runs_the_policy_as_hapticlog_replay_does(step2_inputs):
     finally:
         arm.disconnect()
     assert len(want) == DEMO_FRAMES
-    assert len(got) == DEMO_FRAMES + 1  # the policy ends the episode after its last check and retreat
-    # the same run, one frame later (LeRobot stores the observation before each frame's action)
-    np.testing.assert_array_equal(got.state[1:DEMO_FRAMES], want.state[: DEMO_FRAMES - 1])
-    np.testing.assert_array_equal(got.force[1:DEMO_FRAMES], want.force[: DEMO_FRAMES - 1])
-    played = got.state[401 : DEMO_FRAMES + 1] - want.state[400:DEMO_FRAMES]  # the 2000 wipe frames
-    assert np.sqrt((played**2).sum(-1).mean()) < 1e-3  # within 1 mm RMSE (in fact equal)
+    # the same run, read in hapticlog's alignment (LeRobot's 2401 frames: observation k+1 is frame k)
+    assert len(got) == DEMO_FRAMES
+    np.testing.assert_array_equal(got.state, want.state)
+    np.testing.assert_array_equal(got.force, want.force)
+    np.testing.assert_array_equal(got.phase, want.phase)

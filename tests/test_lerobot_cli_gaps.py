@@ -111,7 +111,8 @@ def test_lerobot_rollout_names_the_command_that_runs_the_policy(policy, tmp_path
         cwd=tmp_path,
         timeout=600,
     )
-    assert proc.returncode != 0
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr  # one line, as hapticlog's own CLI refuses
     last = proc.stderr.strip().splitlines()[-1]
     # past LeRobot's processor loading (no KeyError), refused at the first tick, before any action
     assert "KeyError" not in proc.stderr

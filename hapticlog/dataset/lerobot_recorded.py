@@ -7,10 +7,18 @@ write is hapticlog's own metadata, so the reader (hapticlog.dataset) takes it fr
 instead, with nothing converted or added to the folder:
 
 * meta/hapticlog.json absent: a dataset whose info.json names robot_type pybullet_iiwa or lab_iiwa
-  and has `observation.sponge` is a `demo` dataset (what the hapticlog_demonstrator teleoperator
-  records) -- `lerobot_recorded_meta`;
+  and has `observation.sponge` is a recording of one of hapticlog's operators; its kind is the one
+  the teleoperator plugin marked in that feature's `info` at record time (`demo` for
+  hapticlog_demonstrator, `replay` for hapticlog_policy; `demo` for recordings made before the
+  mark) -- `lerobot_recorded_meta`;
 * meta/sponges.jsonl absent: each episode's sponge is its `observation.sponge`, as for every
-  hapticlog dataset (hapticlog.dataset.labels).
+  hapticlog dataset (hapticlog.dataset.labels);
+* the frames are read in hapticlog's alignment (`align_frames`): LeRobot stores each frame's
+  observation read BEFORE its action, hapticlog the one measured AFTER it, so LeRobot's
+  observation k+1 is hapticlog's observation k. The reader pairs them that way (an episode of N
+  LeRobot frames is read as N-1 hapticlog frames, the operators record one frame more for it) and
+  labels the phases by the protocol's frame numbers (lerobot-record gives every frame one task).
+  The metadata says so (`recording.alignment`).
 """
 
 from __future__ import annotations
@@ -18,9 +26,27 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
 from hapticlog.dataset.labels import SPONGE_KEY, feature_kind
+from hapticlog.episode import EXPLORATION_FRAMES, PHASES, PRESS_FRAMES
+from hapticlog.errors import HapticlogError
 
 ROBOT_TYPES = ("pybullet_iiwa", "lab_iiwa")
+RECORDED_KIND_KEY = "hapticlog_lerobot_record_kind"  # in observation.sponge's info, set at record time
+ALIGNMENT = "observation k+1 read as frame k (LeRobot stores the observation before each action); phases by frame"
+
+_marked_kind: list[str] = []  # the kind of the lerobot-record run in this process (mark_recording)
+
+
+def mark_recording(kind: str) -> None:
+    """Called by the teleoperator plugin when lerobot-record is configured with one of hapticlog's
+    operators: the robot plugin then writes `kind` into the dataset's features (sponge_feature_info)."""
+    _marked_kind[:] = [kind]
+
+
+def sponge_feature_info() -> dict | None:
+    return {RECORDED_KIND_KEY: _marked_kind[0]} if _marked_kind else None
 
 
 def _info(root: Path) -> dict:
@@ -38,13 +64,39 @@ def is_lerobot_recorded(root: str | Path) -> bool:
     return info.get("robot_type") in ROBOT_TYPES and SPONGE_KEY in features and feature_kind(info) is None
 
 
+def _marked(info: dict) -> str | None:
+    extra = ((info.get("features") or {}).get(SPONGE_KEY) or {}).get("info")
+    kind = extra.get(RECORDED_KIND_KEY) if isinstance(extra, dict) else None
+    return kind if kind in ("demo", "replay") else None
+
+
 def lerobot_recorded_meta(root: str | Path) -> dict | None:
     """hapticlog's dataset metadata for a lerobot-record recording of hapticlog's arm, else None."""
     root = Path(root)
     if not is_lerobot_recorded(root):
         return None
+    info = _info(root)
     return {
-        "kind": "demo",
+        "kind": _marked(info) or "demo",
         "format_version": 1,
-        "recording": {"robot": _info(root)["robot_type"], "recorded_by": "lerobot-record"},
+        "recording": {"robot": info["robot_type"], "recorded_by": "lerobot-record", "alignment": ALIGNMENT},
     }
+
+
+def align_frames(cols: dict[str, np.ndarray], observation_keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """LeRobot-recorded columns (in episode, frame order) in hapticlog's alignment: each episode's
+    observations from its second frame on, paired with the actions from its first frame on (its
+    last action, sent after the last measurement, is dropped), and the protocol's phases."""
+    ep = cols["episode_index"]
+    first = np.r_[True, ep[1:] != ep[:-1]]
+    last = np.r_[ep[1:] != ep[:-1], True]
+    if np.any(first & last):
+        raise HapticlogError(f"episode {ep[first & last][0]} has one frame: no observation after its action")
+    out = {key: (v[~first] if key in observation_keys else v[~last]) for key, v in cols.items()}
+    frame = out["frame_index"]
+    out["phase"] = np.where(
+        frame < PRESS_FRAMES,
+        PHASES.index("press"),
+        np.where(frame < EXPLORATION_FRAMES, PHASES.index("lateral"), PHASES.index("wipe")),
+    ).astype(np.int64)
+    return out

@@ -7,11 +7,13 @@ lerobot-record, -replay, -teleoperate, -calibrate with no other flag, and makes 
 LeRobot records from them use hapticlog's schema (dataset_features).
 """
 
+from hapticlog.errors import install_one_line_refusals
 from hapticlog.robots import LabIiwa, LabIiwaConfig, PyBulletIiwa, PyBulletIiwaConfig
 
 from .dataset_features import HAPTICLOG_GROUPS, install_feature_groups
 
 install_feature_groups()
+install_one_line_refusals()  # a hapticlog refusal inside any lerobot-* command prints one line
 
 __all__ = [
     "HAPTICLOG_GROUPS",

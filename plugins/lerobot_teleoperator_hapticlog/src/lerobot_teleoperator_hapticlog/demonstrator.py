@@ -5,7 +5,8 @@ demonstration episode exactly as `hapticlog record demo` does:
     (not recorded)   the lift clear of the table, as explore() does after frame 399
     frames 400-2399  the simulated demonstrator's 20 s wipe (hapticlog.record.demonstrator), the person
                      moving the compliant arm; its hand position is the action
-    then             the episode ends: frame 2399 is the last one recorded (episode_end)
+    frame 2400       the hand holds still: its observation is the one measured after the wipe's last
+                     action, then the episode ends (episode_end): 2401 frames
 
 Each get_action() is one 10 ms frame. The hand feels the arm it holds: the demonstrator reads
 the wrench of the one simulated arm connected in this process (hapticlog.robots.connected_arm),
@@ -14,7 +15,9 @@ explore() starts). The hand is a stiff position source acting through the arm's 
 (hapticlog.robots.sim.arm), so sending its position as an action moves the arm exactly as the arm's
 kinaesthetic mode would: hapticlog's recording of the same sponge and seed is reproduced, one
 frame later (LeRobot stores the observation read BEFORE each frame's action, hapticlog the one
-after it).
+after it). That is why the episode has one frame more than hapticlog's: hapticlog's reader pairs
+LeRobot's observation k+1 with action k (hapticlog.dataset.lerobot_recorded) and reads exactly
+`hapticlog record demo`'s 2400 frames.
 
 A real arm in gravity-compensation mode fits the same place as a teleoperator whose get_action()
 returns the arm's measured position (the person is the controller); see docs/lerobot.md.
@@ -50,9 +53,10 @@ class ExploringOperator(NeedsNoCalibration, Teleoperator):
     """The episode protocol both hapticlog operators share: take the one connected arm (started at
     contact), command the exploration (frames 0-399), lift clear (not recorded), then whatever
     `_start_wipe` / `_wipe_target(i)` say for frames 400-2399, then hold still. lerobot-record's
-    episode ends after frame `last_frame` (episode_end); if its timer ends it first, it is shorter."""
+    episode ends after frame 2400 (episode_end), whose observation is the one measured after the
+    wipe's last action; if its timer ends it first, it is shorter."""
 
-    last_frame = DEMO_FRAMES - 1
+    last_frame = DEMO_FRAMES
 
     def __init__(self, config):
         super().__init__(config)

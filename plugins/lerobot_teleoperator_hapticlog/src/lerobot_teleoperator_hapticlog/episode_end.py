@@ -31,15 +31,18 @@ def _remembering(original):
     return init_keyboard_listener
 
 
+def record_modules() -> list:
+    """lerobot-record's module(s), if loaded: its console script imports it before LeRobot imports
+    the plugins; `python -m` runs it as __main__. Empty in every other program."""
+    modules = (sys.modules.get(name) for name in ("lerobot.scripts.lerobot_record", "__main__"))
+    return [m for m in modules if m is not None and callable(getattr(m, "record_loop", None))]
+
+
 def install_episode_end() -> None:
-    """Idempotent: wrap `init_keyboard_listener` in lerobot-record's module, if it is loaded (its
-    console script imports it before LeRobot imports the plugins; `python -m` runs it as __main__)."""
-    for name in ("lerobot.scripts.lerobot_record", "__main__"):
-        module = sys.modules.get(name)
+    """Idempotent: wrap `init_keyboard_listener` in lerobot-record's module, if it is loaded."""
+    for module in record_modules():
         current = getattr(module, "init_keyboard_listener", None)
-        if module is None or current is None or not callable(getattr(module, "record_loop", None)):
-            continue
-        if not getattr(current, "_hapticlog_episode_end", False):
+        if current is not None and not getattr(current, "_hapticlog_episode_end", False):
             module.init_keyboard_listener = _remembering(current)  # type: ignore[attr-defined]
 
 

@@ -24,7 +24,7 @@ import dataclasses
 import numpy as np
 from lerobot.teleoperators.config import TeleoperatorConfig
 
-from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, WRENCH_NAMES
+from hapticlog.episode import EXPLORATION_FRAMES, WRENCH_NAMES
 from hapticlog.errors import HapticlogError
 
 from .demonstrator import ExploringOperator
@@ -39,7 +39,6 @@ class HapticlogPolicyConfig(TeleoperatorConfig):
 class HapticlogPolicy(ExploringOperator):
     config_class = HapticlogPolicyConfig
     name = "hapticlog_policy"
-    last_frame = DEMO_FRAMES  # the measurement after the wipe's last action, then the retreat
 
     def __init__(self, config: HapticlogPolicyConfig):
         if not config.policy:

@@ -180,7 +180,8 @@ class HapticLfdConfig(PreTrainedConfig):
 
     @property
     def drop_n_last_frames(self) -> int:
-        return self.exploration_frames + self.motion_frames - 1
+        # extra_last_frames: set (not a config field) by prepare_for_lerobot_train for episodes recorded longer
+        return self.exploration_frames + self.motion_frames - 1 + getattr(self, "extra_last_frames", 0)
 
     @property
     def reward_delta_indices(self) -> None:

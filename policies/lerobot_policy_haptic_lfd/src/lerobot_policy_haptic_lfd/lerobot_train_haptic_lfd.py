@@ -19,6 +19,9 @@ from pathlib import Path
 from .checkpoint_haptic_lfd import load_checkpoint
 from .configuration_haptic_lfd import HapticLfdError
 
+# set in observation.sponge's info by hapticlog's lerobot-record plugins (hapticlog.dataset.lerobot_recorded)
+_RECORDED_KIND_KEY = "hapticlog_lerobot_record_kind"
+
 # Fields the encoder and its wrench scaling depend on: the new policy must share them.
 _ENCODER_FIELDS = (
     "exploration_frames",
@@ -65,6 +68,17 @@ def prepare_for_lerobot_train(policy, ds_meta) -> None:
             "`hapticlog train lfd --no-pretrain`"
         )
     need = c.exploration_frames + c.motion_frames
+    marked = ((ds_meta.features.get("observation.sponge") or {}).get("info") or {}).get(_RECORDED_KIND_KEY)
+    if marked == "replay":
+        raise HapticLfdError(
+            "the dataset is a policy run recorded by lerobot-record --teleop.type=hapticlog_policy, not "
+            "demonstrations: train on demonstrations (--teleop.type=hapticlog_demonstrator, hapticlog record demo)"
+        )
+    if marked == "demo":
+        # hapticlog_demonstrator records one frame more (its last observation is the one after the wipe's
+        # last action); the sampler still starts only at each episode's first frame
+        need += 1
+        c.extra_last_frames = 1
     lengths = list(ds_meta.episodes["length"])
     bad = [i for i, n in enumerate(lengths) if n != need]
     if bad:

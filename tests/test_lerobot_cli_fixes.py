@@ -1,0 +1,137 @@
+"""lerobot-record with hapticlog's operators, as a new user runs it (docs/lerobot.md): read back in
+hapticlog's alignment and phases, the documented --resume flow, one episode per run, and
+refusals in one line."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from test_lerobot_cli import BIN, SEED, SPONGE, lerobot
+
+RECORD = [
+    "--robot.type=pybullet_iiwa",
+    "--robot.start=contact",
+    "--teleop.type=hapticlog_demonstrator",
+    "--dataset.repo_id=local/demos",
+    "--dataset.fps=100",
+    "--dataset.episode_time_s=30",
+    "--dataset.reset_time_s=0",
+    "--dataset.single_task=wipe",
+    "--dataset.push_to_hub=false",
+    "--dataset.video=false",
+    "--play_sounds=false",
+]
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """One lerobot-record demonstration of SPONGE, and `hapticlog record demo`'s of the same sponge and seed."""
+    from hapticlog.record.recorder import demo_seed, record_demos
+    from hapticlog.sponges import GRID
+
+    tmp = tmp_path_factory.mktemp("lerobot_fixes")
+    root = tmp / "lr"
+    lerobot(
+        "record",
+        *RECORD,
+        f"--robot.sponge={SPONGE}",
+        f"--teleop.seed={demo_seed(SEED, 0)}",
+        f"--dataset.root={root}",
+        "--dataset.num_episodes=1",
+        tmp=tmp,
+    )
+    record_demos(tmp / "hl", [GRID[SPONGE]], seed=SEED)
+    return tmp, root, tmp / "hl"
+
+
+@pytest.mark.slow
+def test_a_lerobot_recording_reads_as_hapticlogs_own(recorded):
+    from hapticlog.dataset.reader import HapticDataset
+
+    _, root, hl = recorded
+    got, want = HapticDataset.open(root, "demo"), HapticDataset.open(hl, "demo")
+    assert got.meta["recording"]["recorded_by"] == "lerobot-record" and "alignment" in got.meta["recording"]
+    # the very frames of `hapticlog record demo`: observations and phase labels, and the exploration's
+    # commands (in the wipe LeRobot stores the hand's commands, hapticlog the measured position)
+    a, b = got.episode(0), want.episode(0)
+    assert len(a) == len(b)
+    for field in ("force", "state", "phase"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=field)
+    np.testing.assert_array_equal(a.action[:400], b.action[:400])
+    np.testing.assert_array_equal(got.wipe_motion(), want.wipe_motion())
+    # ... so hapticlog's own replay of it passes the safety checks and completes
+    proc = subprocess.run(
+        [str(BIN / "hapticlog"), "replay", "--dataset", str(root), "--episode", "0"],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+@pytest.mark.slow
+def test_the_documented_resume_adds_the_next_sponge(recorded):
+    from lerobot.datasets import LeRobotDataset
+
+    from hapticlog.dataset.reader import HapticDataset
+    from hapticlog.record.recorder import demo_seed
+
+    tmp, root, _ = recorded
+    resumed = tmp / "resumed"
+    shutil.copytree(root, resumed)
+    lerobot(
+        "record",
+        *RECORD,
+        "--robot.sponge=k2-f2",
+        f"--teleop.seed={demo_seed(SEED, 1)}",
+        f"--dataset.root={resumed}",
+        "--dataset.num_episodes=1",
+        "--resume=true",
+        tmp=tmp,
+    )
+    assert LeRobotDataset("local/demos", root=resumed).meta.total_episodes == 2
+    ds = HapticDataset.open(resumed, "demo")
+    assert [s.name for s in ds.sponges] == [SPONGE, "k2-f2"]
+    first = HapticDataset.open(root, "demo").episode(0)
+    np.testing.assert_array_equal(ds.episode(0).state, first.state)  # the recorded episode is kept as it was
+    assert ds.wipe_motion().shape == (2, 2000, 3)
+
+
+def _one_line(proc: subprocess.CompletedProcess, says: str) -> None:
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("hapticlog: error:")]
+    assert len(lines) == 1 and says in lines[0], proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr, proc.stderr[-2000:]
+
+
+def test_lerobot_record_refuses_more_than_one_episode_before_recording(tmp_path):
+    root = tmp_path / "two"
+    proc = lerobot(
+        "record",
+        *RECORD,
+        f"--robot.sponge={SPONGE}",
+        f"--dataset.root={root}",
+        "--dataset.num_episodes=2",
+        tmp=tmp_path,
+        check=False,
+    )
+    _one_line(proc, "--dataset.num_episodes=1")
+    assert not root.exists()  # refused when the command line is read, before anything is made
+
+
+def test_a_refusal_inside_lerobot_teleoperate_is_one_line(tmp_path):
+    proc = lerobot(
+        "teleoperate",
+        "--robot.type=pybullet_iiwa",
+        f"--robot.sponge={SPONGE}",
+        "--teleop.type=hapticlog_demonstrator",
+        "--fps=100",
+        "--teleop_time_s=1",
+        tmp=tmp_path,
+        check=False,
+    )
+    _one_line(proc, "pass --robot.start=contact")
