@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 from test_lerobot_cli import BIN, SEED, SPONGE, lerobot
 
+from hapticlog.errors import HapticlogError
+
 RECORD = [
     "--robot.type=pybullet_iiwa",
     "--robot.start=contact",
@@ -135,3 +137,73 @@ def test_a_refusal_inside_lerobot_teleoperate_is_one_line(tmp_path):
         check=False,
     )
     _one_line(proc, "pass --robot.start=contact")
+
+
+@pytest.mark.slow
+def test_hapticlog_does_not_append_its_frames_to_a_lerobot_recording(recorded):
+    from hapticlog.dataset.writer import HapticDatasetWriter
+
+    _, root, _ = recorded
+    before = sorted((p.relative_to(root), p.stat().st_size) for p in root.rglob("*") if p.is_file())
+    with pytest.raises(HapticlogError, match="recorded by lerobot-record"):
+        HapticDatasetWriter.open(root, "demo")
+    assert sorted((p.relative_to(root), p.stat().st_size) for p in root.rglob("*") if p.is_file()) == before
+
+
+def test_lerobot_record_with_the_policy_operator_marks_a_replay_dataset():
+    """What lerobot-record's parser and feature aggregation do with --teleop.type=hapticlog_policy."""
+    import draccus
+    from lerobot.datasets.pipeline_features import aggregate_pipeline_dataset_features, create_initial_features
+    from lerobot.processor import make_default_processors
+    from lerobot.scripts import lerobot_record
+    from lerobot_robot_hapticlog import install_feature_groups
+    from lerobot_teleoperator_hapticlog import record_checks
+    from lerobot_teleoperator_hapticlog.record_checks import install_record_checks
+
+    from hapticlog.dataset import lerobot_recorded
+    from hapticlog.robots import PyBulletIiwaConfig
+    from hapticlog.robots.pybullet_iiwa import PyBulletIiwa
+
+    install_feature_groups()  # as the plugins do when lerobot-record is the running program
+    install_record_checks()
+    args = [
+        "--robot.type=pybullet_iiwa",
+        "--teleop.type=hapticlog_policy",
+        "--teleop.policy=POL",
+        "--dataset.repo_id=local/rollout",
+        "--dataset.single_task=wipe",
+    ]
+    try:
+        draccus.parse(lerobot_record.RecordConfig, args=[*args, "--dataset.num_episodes=1"])
+        robot = PyBulletIiwa(PyBulletIiwaConfig(sponge=SPONGE))
+        _, _, observation_processor = make_default_processors()
+        # as lerobot-record builds its dataset's features
+        features = lerobot_record.combine_feature_dicts(
+            aggregate_pipeline_dataset_features(
+                pipeline=observation_processor,
+                initial_features=create_initial_features(observation=robot.observation_features),
+                use_videos=False,
+            )
+        )
+        assert features["observation.sponge"]["info"] == {lerobot_recorded.RECORDED_KIND_KEY: "replay"}
+        with pytest.raises(HapticlogError, match="records one episode per run"):
+            draccus.parse(lerobot_record.RecordConfig, args=[*args, "--dataset.num_episodes=3"])
+    finally:
+        record_checks._KIND.clear()
+
+
+@pytest.mark.slow
+def test_a_lerobot_recording_goes_through_mcap_with_its_phases(recorded, tmp_path):
+    from hapticlog.dataset.reader import HapticDataset
+
+    _, root, hl = recorded
+    bag, back = tmp_path / "demo.mcap", tmp_path / "back"
+    for args in (
+        ["export", "mcap", str(root), "--episode", "0", "--out", str(bag)],
+        ["import", "mcap", str(bag), "--root", str(back)],
+    ):
+        proc = subprocess.run([str(BIN / "hapticlog"), *args], check=False, capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    got, want = HapticDataset.open(back, "demo").episode(0), HapticDataset.open(hl, "demo").episode(0)
+    np.testing.assert_array_equal(got.phase, want.phase)
+    np.testing.assert_allclose(got.state, want.state, atol=1e-6)

@@ -8,7 +8,7 @@ instead, with nothing converted or added to the folder:
 
 * meta/hapticlog.json absent: a dataset whose info.json names robot_type pybullet_iiwa or lab_iiwa
   and has `observation.sponge` is a recording of one of hapticlog's operators; its kind is the one
-  the teleoperator plugin marked in that feature's `info` at record time (`demo` for
+  the teleoperator plugin marked in that feature's `info` (RECORDED_KIND_KEY) at record time (`demo` for
   hapticlog_demonstrator, `replay` for hapticlog_policy; `demo` for recordings made before the
   mark) -- `lerobot_recorded_meta`;
 * meta/sponges.jsonl absent: each episode's sponge is its `observation.sponge`, as for every
@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hapticlog.dataset.files import HAPTICLOG_META
 from hapticlog.dataset.labels import SPONGE_KEY, feature_kind
 from hapticlog.episode import EXPLORATION_FRAMES, PHASES, PRESS_FRAMES
 from hapticlog.errors import HapticlogError
@@ -35,18 +36,6 @@ from hapticlog.errors import HapticlogError
 ROBOT_TYPES = ("pybullet_iiwa", "lab_iiwa")
 RECORDED_KIND_KEY = "hapticlog_lerobot_record_kind"  # in observation.sponge's info, set at record time
 ALIGNMENT = "observation k+1 read as frame k (LeRobot stores the observation before each action); phases by frame"
-
-_marked_kind: list[str] = []  # the kind of the lerobot-record run in this process (mark_recording)
-
-
-def mark_recording(kind: str) -> None:
-    """Called by the teleoperator plugin when lerobot-record is configured with one of hapticlog's
-    operators: the robot plugin then writes `kind` into the dataset's features (sponge_feature_info)."""
-    _marked_kind[:] = [kind]
-
-
-def sponge_feature_info() -> dict | None:
-    return {RECORDED_KIND_KEY: _marked_kind[0]} if _marked_kind else None
 
 
 def _info(root: Path) -> dict:
@@ -62,6 +51,13 @@ def is_lerobot_recorded(root: str | Path) -> bool:
     # hapticlog's own datasets carry the label feature too, with their kind (dataset.labels)
     features = info.get("features") or {}
     return info.get("robot_type") in ROBOT_TYPES and SPONGE_KEY in features and feature_kind(info) is None
+
+
+def in_lerobot_alignment(root: str | Path) -> bool:
+    """True for a lerobot-record recording read through lerobot_recorded_meta (no meta/hapticlog.json):
+    its frames are stored in LeRobot's alignment. A dataset hapticlog wrote never is, whatever its
+    meta/hapticlog.json copies from a source."""
+    return not (Path(root) / HAPTICLOG_META).exists() and is_lerobot_recorded(root)
 
 
 def _marked(info: dict) -> str | None:

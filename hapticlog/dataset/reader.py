@@ -10,7 +10,7 @@ import numpy as np
 from hapticlog.dataset.files import FORMAT_VERSION, HAPTICLOG_META, KINDS, RESTORE, a_dataset, one_line, read_json
 from hapticlog.dataset.integrity import check_info, read_commit, read_task_names
 from hapticlog.dataset.labels import SPONGE_KEY, feature_kind, read_sponges
-from hapticlog.dataset.lerobot_recorded import ALIGNMENT, align_frames, lerobot_recorded_meta
+from hapticlog.dataset.lerobot_recorded import align_frames, in_lerobot_alignment, lerobot_recorded_meta
 from hapticlog.episode import (
     ACTION_KEY,
     EXPLORATION_FRAMES,
@@ -97,7 +97,7 @@ class HapticDataset:
         parts = [_read_frames(path, rows, list(columns), len(task_names)) for path, rows in commit.data_files.items()]
         cols = {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}
         cols["phase"] = phase_of_task[cols["task_index"]]
-        if hl_meta.get("recording", {}).get("alignment") == ALIGNMENT:  # recorded by lerobot-record
+        if in_lerobot_alignment(root):  # recorded by lerobot-record
             cols = align_frames(cols, (FORCE_KEY, STATE_KEY))
         records, sponges = read_sponges(root, info)
         return cls(root, hl_meta, info, cols, sponges, records)

@@ -68,6 +68,7 @@ from hapticlog.dataset.lerobot_format import (
     new_dataset_info,
     tasks_table,
 )
+from hapticlog.dataset.lerobot_recorded import in_lerobot_alignment
 from hapticlog.dataset.reader import read_hapticlog_meta
 from hapticlog.episode import (
     ACTION_KEY,
@@ -163,6 +164,11 @@ class HapticDatasetWriter:
         if hl_meta["kind"] != kind:
             raise HapticlogError(f"{root} is {a_dataset(hl_meta['kind'])}, not {a_dataset(kind)}")
         read_json(root / "meta/info.json")  # one clear error for a damaged commit point
+        if in_lerobot_alignment(root):  # its frames are LeRobot's: appended hapticlog frames would mix the two
+            raise HapticlogError(
+                f"{root} was recorded by lerobot-record (LeRobot's frame alignment): add episodes with "
+                "`lerobot-record ... --resume=true`, or record into a new dataset and `hapticlog dataset merge` both"
+            )
         # Lock before looking further: another writer's commit in progress is not a crash leftover.
         lock = WriterLock(root)
         try:

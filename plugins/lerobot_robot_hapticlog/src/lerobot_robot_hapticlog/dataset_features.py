@@ -21,7 +21,7 @@ import functools
 from lerobot.datasets import pipeline_features
 from lerobot.utils.constants import OBS_STR
 
-from hapticlog.dataset.lerobot_recorded import SPONGE_KEY, sponge_feature_info
+from hapticlog.dataset.lerobot_recorded import SPONGE_KEY
 from hapticlog.episode import FORCE_KEY, POSITION_NAMES, STATE_KEY, WRENCH_NAMES
 from hapticlog.sponges import SPONGE_NAMES
 
@@ -37,8 +37,6 @@ def _grouped(original, hw_features: dict, prefix: str, use_video: bool = True) -
         key: {"dtype": "float32", "shape": (len(names),), "names": list(names)}
         for key, names in HAPTICLOG_GROUPS.items()
     }
-    if (marked := sponge_feature_info()) is not None:  # which operator records (lerobot_recorded)
-        out[SPONGE_KEY]["info"] = marked
     rest = {k: v for k, v in hw_features.items() if k not in scalars}  # cameras, if a config adds any
     if rest:
         out.update(original(rest, prefix, use_video))
