@@ -33,6 +33,16 @@ DEFAULT_RETRIES = 3  # re-runs of a block whose worker or node died, before the 
 CONNECT_TIMEOUT_S = 5.0
 
 
+def _ray_settings() -> None:
+    """Environment Ray reads when it is imported: call before `import ray`.
+
+    A driver started by `uv run` (as `./hl test` starts pytest) would otherwise make Ray start every
+    worker with `uv run` in a copy of the working directory, which lacks the project's `.tools/uv`:
+    the workers die at start and the run hangs. Every node already runs Ray from this project's
+    synced environment (docs/scale.md), so the workers need no environment of their own."""
+    os.environ.setdefault("RAY_ENABLE_UV_RUN_RUNTIME_ENV", "0")
+
+
 def _run_block[T, R](fn: Callable[[T], R], items: list[T]) -> list[R]:
     return [fn(item) for item in items]
 
@@ -65,6 +75,7 @@ def _check_reachable(address: str) -> None:
 def ray_session(address: str) -> Iterator[None]:
     """Connected to the Ray cluster at `address` for the duration (reusing a connection this
     process already has, which is then left open). A bad address: HapticlogError, one line."""
+    _ray_settings()
     import ray
 
     if ray.is_initialized():
@@ -100,6 +111,7 @@ def ordered_map[T, R](
     is still queued."""
     if block < 1:
         raise HapticlogError(f"--ray block size must be at least 1, got {block}")
+    _ray_settings()
     import ray
 
     with ray_session(address):
@@ -134,6 +146,7 @@ def local_cluster(nodes: int = 2, cpus: int = 1) -> Iterator[Any]:
     (in this process and in drivers started from it) resolve 127.0.0.1 to itself rather than to
     the machine's network address, and keep its usage statistics off.
     """
+    _ray_settings()
     os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # a test cluster reports nowhere
     from ray.cluster_utils import Cluster
