@@ -98,15 +98,22 @@ def test_named_configurations():
         get_cell("nope")
 
 
-def test_experiment_cli_refuses_mixed_flags_and_unknown_configurations():
+def test_experiment_cli_refuses_mixed_flags_and_unknown_configurations(tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
     for args, message in (
         (["--config", "nope"], "unknown configuration 'nope'"),
         (["--config", "smoke", "--m", "10"], "--m belongs to --config previous"),
+        (["--config", "smoke", "--plan", "--out", str(afile)], "is a file, not a folder"),
+        (["--config", "smoke", "--plan", "--out", str(afile / "sub")], "is a file, not a folder"),
+        (["--config", "smoke", "--out", str(tmp_path / "o"), "--docs", str(afile)], "--docs"),
+        (["--config", "smoke", "--plan", "--out", str(tmp_path / "r"), "--ray", "127.0.0.1:1"], "--ray"),
     ):
         res = subprocess.run(
             [sys.executable, "-m", "hapticlog.cli", "experiment", *args], capture_output=True, text=True, timeout=60
         )
-        assert res.returncode == 2 and message in res.stderr and len(res.stderr.strip().splitlines()) == 1
+        assert res.returncode == 2 and message in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert afile.read_text() == "x" and not (tmp_path / "o").exists() and not (tmp_path / "r").exists()
 
 
 @pytest.fixture(scope="module")

@@ -84,7 +84,7 @@ def experiment(
     }
     if config == "previous":
         if plan or ray:
-            raise HapticlogError("--plan and --ray are for the pre-registered configurations")
+            raise HapticlogError(f"{'--plan' if plan else '--ray'} is for the pre-registered configurations")
         if replicates is not None:
             raise HapticlogError("--replicates is for the pre-registered configurations; previous uses --seeds")
         _previous(
@@ -101,6 +101,8 @@ def experiment(
             lfd_epochs,
         )
         return
+    if docs is not None and docs.exists() and not docs.is_dir():
+        raise HapticlogError(f"--docs {docs} is a file, not a folder")
     given = [k for k, v in previous_flags.items() if v is not None]
     if given:
         raise HapticlogError(f"{given[0]} belongs to --config previous (the one-simulator study), not to {config!r}")

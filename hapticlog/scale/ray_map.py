@@ -47,7 +47,7 @@ def _run_block[T, R](fn: Callable[[T], R], items: list[T]) -> list[R]:
     return [fn(item) for item in items]
 
 
-def _check_reachable(address: str) -> None:
+def check_reachable(address: str) -> None:
     """Refuse at once an address where no Ray head listens: ray.init would wait minutes on it.
     Ray resolves "auto" (the cluster this machine started last) and "host:port" itself; a Ray
     Client address (ray://) and "local" (start a private Ray here) are left to ray.init."""
@@ -81,7 +81,7 @@ def ray_session(address: str) -> Iterator[None]:
     if ray.is_initialized():
         yield
         return
-    _check_reachable(address)
+    check_reachable(address)
     try:
         # log_to_driver=False: workers' output (PyBullet's banners) stays in the cluster's logs; a
         # failing task's error still comes back through ray.get.

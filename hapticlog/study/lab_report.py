@@ -22,10 +22,30 @@ def _models(results: dict) -> list[str]:
     return [m for m in cell.models() if m in results["summary"]]
 
 
+def _model_order(name: str) -> tuple[str, int]:
+    """pretrained_10 < pretrained_30 < ... < pretrained_1000: by the number when a name ends in one."""
+    stem, _, tail = name.rpartition("_")
+    return (stem, int(tail)) if stem and tail.isdigit() else (name, 0)
+
+
 def tables_md(results: dict) -> str:
     models = _models(results)
     s = results["summary"]
-    lines = [f"# Results of configuration `{results['cell']['name']}` ({results['replicates']} replicates)", ""]
+    R, planned = results["replicates"], results["cell"]["replicates"]
+    lines = [f"# Results of configuration `{results['cell']['name']}` ({R} of {planned} replicates)", ""]
+    if planned > R:
+        lines += [
+            f"**Provisional**: {R} of the {planned} replicates the design asks for (pre-registration, Amendment 1).",
+            "",
+        ]
+    dep = results["task_depends_on_sponge"]
+    for e, label in (("force_rmse", "normal-force"), ("z_rmse", "z-motion")):
+        better = [s for s, ok in dep[e].items() if ok]
+        lines.append(
+            f"* **Control first** ({label} RMSE): the oracle beats the mean demonstration in "
+            f"{', '.join(better) if better else 'no split'}"
+            + ("" if better else ": the task as run does not depend on the sponge enough to test the claim")
+        )
     for key, title in (("h1_force", "H1 normal-force RMSE"), ("h2_z_motion", "H2 z-motion RMSE")):
         v = results[key]
         lines.append(
@@ -79,7 +99,7 @@ def tables_md(results: dict) -> str:
         "| --- | --- | --- |",
     ]
     per = results["probe_r2_per_replicate"]
-    for name in sorted(per[0]):
+    for name in sorted(per[0], key=_model_order):
         vals = np.array([rec[name] for rec in per if name in rec])
         lines.append(f"| {name} | {vals[:, 0].mean():.3f} | {vals[:, 1].mean():.3f} |")
     return "\n".join(lines) + "\n"
@@ -176,7 +196,7 @@ def _probe_png(results: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     per = results["probe_r2_per_replicate"]
-    names = sorted(per[0])
+    names = sorted(per[0], key=_model_order)
     fig, ax = plt.subplots(figsize=(10, 4))
     for j, target in enumerate(("log k", "log mu")):
         vals = [np.mean([rec[n][j] for rec in per if n in rec]) for n in names]

@@ -114,6 +114,7 @@ def run_cell(
     from hapticlog.study.lab_study import draw_subsets, ensure_pool, load_replicates
 
     out = Path(out)
+    _check_out(cell, out, ray)
     n_rep = cell.replicates if replicates is None else replicates
     done = load_replicates(out, n_rep)
     todo = [r for r in range(n_rep) if r not in done]
@@ -126,7 +127,7 @@ def run_cell(
     if plan_only:
         return None
     out.mkdir(parents=True, exist_ok=True)
-    _check_same_cell(cell, out)
+    _write_cell(cell, out)
     t0 = time.perf_counter()
     pool = ensure_pool(cell, out, workers, ray)
     say(f"[experiment] sim pool of {len(pool)} explorations ready ({time.perf_counter() - t0:.0f} s)")
@@ -161,18 +162,31 @@ def _collect(results, out: Path, done: dict, todo: list[int], say, t0: float) ->
         )
 
 
-def _check_same_cell(cell: Cell, out: Path) -> None:
+def _check_out(cell: Cell, out: Path, ray: str | None) -> None:
+    """Everything about --out (and --ray) that can be refused before any work, --plan included:
+    a file where the folder should be, a folder holding another configuration's replicates, a Ray
+    address where no cluster answers. Reads only."""
+    for p in (out, *out.parents):
+        if p.exists() and not p.is_dir():
+            raise HapticlogError(f"--out {out}: {p} is a file, not a folder")
     path = out / "cell.json"
-    mine = cell.to_json()
     if path.is_file():
         theirs = json.loads(path.read_text())
         theirs.pop("replicates", None)
-        if {k: v for k, v in mine.items() if k != "replicates"} != theirs:
+        if {k: v for k, v in cell.to_json().items() if k != "replicates"} != theirs:
             raise HapticlogError(
                 f"{out} holds replicates of another configuration ({theirs.get('name')!r}); choose another --out"
             )
-    else:
-        path.write_text(json.dumps({k: v for k, v in mine.items() if k != "replicates"}, indent=1) + "\n")
+    if ray:
+        from hapticlog.scale.ray_map import check_reachable
+
+        check_reachable(ray)
+
+
+def _write_cell(cell: Cell, out: Path) -> None:
+    path = out / "cell.json"
+    if not path.is_file():
+        path.write_text(json.dumps({k: v for k, v in cell.to_json().items() if k != "replicates"}, indent=1) + "\n")
 
 
 def report_cell(cell: Cell, out: Path, records: list[dict], seconds: float) -> dict:

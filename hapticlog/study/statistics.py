@@ -145,6 +145,8 @@ def m_trend(values: dict, cell: Cell, endpoint: str) -> dict:
         axis=1,
     )  # (R, len(M))
     slopes = np.array([np.polyfit(logm, row, 1)[0] for row in per_m]) if len(logm) > 1 else np.zeros(len(per_m))
+    # equal values at every M (e.g. all failed, all imputed alike) give a slope of rounding noise
+    slopes = np.round(slopes, 9)
     res = paired(slopes)
     return {
         **res,
