@@ -132,14 +132,9 @@ def policy_config(cell: Cell, **extra):
 
 def scaled_forces(config, stats: dict, forces: np.ndarray) -> np.ndarray:
     """Explorations through the plugin's own pre-processor (low-pass, min-max to [0, 0.9])."""
-    import torch
+    from hapticlog.train.api import scale_batch
 
-    import lerobot_policy_haptic_lfd as plugin
-
-    pre, _ = plugin.make_haptic_lfd_pre_post_processors(config, dataset_stats=stats)
-    with torch.no_grad():
-        out = pre({"observation.force": torch.from_numpy(np.ascontiguousarray(forces, np.float32))})
-    return out["observation.force"].reshape(len(forces), -1).float().numpy()
+    return scale_batch(_pre(config, stats), np.asarray(forces, np.float32))[0].numpy()
 
 
 def draw_subsets(cell: Cell, r: int, pool_forces: np.ndarray) -> dict[int, np.ndarray]:
@@ -257,17 +252,10 @@ def _train(config, jobs: list[dict], joint: bool) -> tuple[list, set[int]]:
 
 def _scaled_motion(config, stats: dict, forces: np.ndarray, motion: np.ndarray) -> np.ndarray:
     """Motions (N, 2000, 3) in metres scaled by the plugin's pre-processor, as step 2 sees them."""
-    import torch
+    from hapticlog.train.api import scale_batch
 
-    import lerobot_policy_haptic_lfd as plugin
-
-    pre, _ = plugin.make_haptic_lfd_pre_post_processors(config, dataset_stats=stats)
-    batch = {
-        "observation.force": torch.from_numpy(np.ascontiguousarray(forces, np.float32)),
-        "action": torch.from_numpy(np.ascontiguousarray(motion, np.float32)),
-    }
-    with torch.no_grad():
-        return pre(batch)["action"].reshape(len(motion), -1).float().numpy()
+    f32 = np.float32
+    return scale_batch(_pre(config, stats), np.asarray(forces, f32), np.asarray(motion, f32))[1].numpy()
 
 
 def _decode(config, policy, stats: dict, z: np.ndarray) -> np.ndarray:
@@ -288,6 +276,8 @@ def generate_all(cell: Cell, encoders: dict[str, Encoder], lab: dict, seeds: dic
     training, and the trained joint encoders' latent means of the lab explorations (grid, then
     probe): ({(split, model, sponge): motion (2000, 3)}, {(split, model): reason},
     {(split, model): z})."""
+    import lerobot_policy_haptic_lfd as plugin
+
     config = policy_config(cell)
     L = config.latent_dim
     motions: dict[tuple[str, str, str], np.ndarray] = {}
@@ -299,8 +289,6 @@ def generate_all(cell: Cell, encoders: dict[str, Encoder], lab: dict, seeds: dic
     for s_i, split in enumerate(cell.splits):
         train, test = split_sponges(split)
         tr, te = [index[n] for n in train], [index[n] for n in test]
-        import lerobot_policy_haptic_lfd as plugin
-
         demo_stats = plugin.compute_stats(config, forces=lab["grid_force"][tr], motion=lab["demo_state"][tr])
         mstats = {k: v for k, v in demo_stats.items() if k != "observation.force"}
         y = _scaled_motion(config, demo_stats, lab["grid_force"][tr], lab["demo_state"][tr])

@@ -36,7 +36,9 @@ from hapticlog.train.checkpoints import (
 from hapticlog.train.core import init_policies, lfd_core, pretrain_core, torch_threads
 
 
-def _scaled(pre, forces: np.ndarray, motion: np.ndarray | None = None):
+def scale_batch(pre, forces: np.ndarray, motion: np.ndarray | None = None):
+    """Raw explorations (and motions) through a haptic_lfd pre-processor: the scaled wrench
+    (N, 2400) and motion (N, 6000) as float32 tensors (motion None when not given)."""
     import torch
 
     batch = {"observation.force": torch.from_numpy(np.ascontiguousarray(forces))}
@@ -115,7 +117,7 @@ def pretrain_batched(
         st = call_plugin(lambda f=f: plugin.compute_stats(config, forces=f))
         pre, _ = plugin.make_haptic_lfd_pre_post_processors(config, dataset_stats=st)
         stats.append(st)
-        scaled.append(call_plugin(lambda pre=pre, f=f: _scaled(pre, f)[0]))
+        scaled.append(call_plugin(lambda pre=pre, f=f: scale_batch(pre, f)[0]))
 
     groups: dict[int, list[int]] = {}
     for k, f in enumerate(forces_list):
@@ -266,7 +268,7 @@ def train_lfd_batched(
             st = stats[k]
             st.update(call_plugin(lambda m=m: plugin.compute_stats(config, motion=m)))
         pre, _ = plugin.make_haptic_lfd_pre_post_processors(config, dataset_stats=st)
-        x, y = call_plugin(lambda pre=pre, f=f, m=m: _scaled(pre, f, m))
+        x, y = call_plugin(lambda pre=pre, f=f, m=m: scale_batch(pre, f, m))
         xs.append(x)
         ys.append(y)
         ns.append(len(f))
