@@ -9,6 +9,8 @@ from typing import Annotated
 
 import typer
 
+from hapticlog.errors import HapticlogError
+
 app = typer.Typer(help="Record exploration or demonstration datasets.", no_args_is_help=True)
 
 RootOpt = Annotated[Path, typer.Option("--root", help="Dataset directory (LeRobot v3.0).")]
@@ -166,6 +168,10 @@ def demo(
         bool,
         typer.Option("--resume", help="Skip the sponges the dataset already holds and record the rest (after Ctrl-C)."),
     ] = False,
+    execute: Annotated[
+        bool,
+        typer.Option("--execute", help="Real arms with a dry-run switch (franka_fr3): really move and guide them."),
+    ] = False,
     rerun: RerunOpt = False,
     rrd: RrdOpt = None,
 ) -> None:
@@ -177,7 +183,12 @@ def demo(
 
     chosen = parse_sponges(sponges)
     demonstrator = parse_options(demonstrator_option, "--demonstrator-option")
-    arm = make_robot_from_spec(robot, parse_options(robot_option))
+    arm = make_robot_from_spec(robot, parse_options(robot_option), execute=execute)
+    if getattr(getattr(arm, "config", None), "execute", True) is False:
+        raise HapticlogError(
+            f"robot {robot!r} is in dry run: the exploration moves the arm and the demonstration drives its "
+            "guiding mode; pass --execute"
+        )
     with rerun_sink("hapticlog_demo", rerun, rrd) as log:
         summary = record_demos(
             root,

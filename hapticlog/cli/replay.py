@@ -113,13 +113,14 @@ def replay(
 
     from hapticlog.record.recorder import sigterm_as_interrupt
     from hapticlog.replay import player as rp
+    from hapticlog.replay.metrics import tracking_error
     from hapticlog.robots.factory import is_simulated, make_robot_from_spec
     from hapticlog.robots.options import parse_options
     from hapticlog.sponges import parse_one_sponge
 
     chosen = parse_one_sponge(sponge) if sponge is not None else None
 
-    arm = make_robot_from_spec(robot, parse_options(robot_option))
+    arm = make_robot_from_spec(robot, parse_options(robot_option), execute=execute and not dry_run)
     # Everything that can be refused without moving is refused before connecting: the limits (robot's
     # hard limits, its table height) and, for --dataset, the whole motion read from the file.
     th = table_height if table_height is not None else getattr(arm, "table_height", None)
@@ -176,6 +177,11 @@ def replay(
     )
     if res.stop is not None:
         typer.echo(str(res.stop))
+    tracking = tracking_error(res.episode)
+    typer.echo(
+        f"tracking error (measured vs commanded, same frame): mean {tracking['mean_m'] * 1000:.2f} mm, "
+        f"p99 {tracking['p99_m'] * 1000:.2f} mm, max {tracking['max_m'] * 1000:.2f} mm"
+    )
     if res.jitter is not None:
         typer.echo(f"pacing: {res.jitter}")
     if metrics is not None and ref is not None:
@@ -192,6 +198,7 @@ def replay(
             if ref is not None and reference is not None
             else None,
             "completed": res.completed,
+            "tracking_error": tracking,
             "force_stop": res.stop.to_json() if res.stop is not None else None,
             "limits": limits.to_json(),
             "pacing": res.jitter.to_json() if res.jitter is not None else None,

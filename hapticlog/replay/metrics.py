@@ -31,3 +31,11 @@ def episode_metrics(played: Episode, reference: Episode) -> dict:
         "force_rmse_n": rmse(played.force[:, :3], reference.force[:, :3]),
         "wrench_rmse": rmse(played.force, reference.force) / np.sqrt(6.0),
     }
+
+
+def tracking_error(played: Episode) -> dict:
+    """How closely the arm followed the commands: per frame, the distance between the measured
+    position and the position commanded in the same frame (open loop: the lag is part of the error),
+    mean, 99th percentile and maximum over the played frames, in metres."""
+    d = np.linalg.norm(np.asarray(played.state, np.float64) - np.asarray(played.action, np.float64), axis=1)
+    return {"mean_m": float(d.mean()), "p99_m": float(np.percentile(d, 99)), "max_m": float(d.max())}

@@ -46,6 +46,7 @@ from hapticlog.replay.safety import (
 )
 from hapticlog.robots.factory import is_simulated
 from hapticlog.robots.pacing import JitterReport, PacedRobot
+from hapticlog.robots.protocol import ForceReflexRobot, is_a
 from hapticlog.sponges import Sponge
 
 _WIPE = PHASES.index("wipe")
@@ -136,6 +137,8 @@ def replay_motion(
     """
     motion = np.asarray(motion, dtype=float)
     start, approach = plan_motion(robot, motion, limits)
+    if is_a(robot, ForceReflexRobot):
+        getattr(robot, "wrapped", robot).set_force_reflex(limits.max_force)
     arm = PacedRobot(robot) if pace and not isinstance(robot, PacedRobot) else robot
     monitor = ForceMonitor(limits)
     measured_all: list = []

@@ -1,6 +1,7 @@
 """Robots hapticlog drives (the pipeline's lowest stage above the shared leaves): the simulated
 KUKA iiwa and its PyBullet scene (sim/), the lab iiwa's domain models (lab/: sensor, material,
-bench variability, scene), their LeRobot robot types `pybullet_iiwa` and `lab_iiwa`, the factory
+bench variability, scene), their LeRobot robot types `pybullet_iiwa` and `lab_iiwa`, the real Franka
+FR3 through franky (`franka_fr3`), the factory
 that makes any robot from a spec, real-time pacing, and the display check for GUI windows.
 
 LeRobot's plugin discovery (`--robot.discover_packages_path=hapticlog.robots`) imports this package
@@ -12,6 +13,8 @@ recording, viewing and MCAP import/export never need.
 import importlib
 
 _LAZY = {
+    "FrankaFR3": "hapticlog.robots.franka_fr3",
+    "FrankaFR3Config": "hapticlog.robots.franka_fr3",
     "LabIiwa": "hapticlog.robots.lab_iiwa",
     "LabIiwaConfig": "hapticlog.robots.lab_iiwa",
     "PyBulletIiwa": "hapticlog.robots.pybullet_iiwa",

@@ -11,6 +11,7 @@ explicitly.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 
 from hapticlog.errors import HapticlogError
 from hapticlog.robots.options import config_from_options
@@ -25,15 +26,15 @@ def make_sim_robot(gui: bool = False):
 
 
 def make_robot(config):
+    """The robot of a config: hapticlog's own types by their module (each defines `<Name>` beside
+    `<Name>Config`), any other through LeRobot's factory."""
+    import sys
+
     from lerobot.robots.utils import make_robot_from_config
 
-    from hapticlog.robots.lab_iiwa import LabIiwa, LabIiwaConfig
-    from hapticlog.robots.pybullet_iiwa import PyBulletIiwa, PyBulletIiwaConfig
-
-    if isinstance(config, PyBulletIiwaConfig):
-        return PyBulletIiwa(config)
-    if isinstance(config, LabIiwaConfig):
-        return LabIiwa(config)
+    module = type(config).__module__
+    if module.startswith("hapticlog.robots.") and module.rsplit(".", 1)[1] in _OWN_TYPES:
+        return getattr(sys.modules[module], type(config).__name__.removesuffix("Config"))(config)
     return make_robot_from_config(config)
 
 
@@ -54,15 +55,22 @@ def register_robot_types() -> None:
     register_third_party_plugins()
 
 
-def make_robot_from_spec(robot: str = "sim", options: dict | None = None):
+_OWN_TYPES = ("pybullet_iiwa", "lab_iiwa", "franka_fr3")  # LeRobot robot types defined in hapticlog.robots
+
+
+def make_robot_from_spec(robot: str = "sim", options: dict | None = None, execute: bool = False):
     """`sim` (the PyBullet iiwa) or any registered LeRobot robot config type, with its fields
-    (values as given, or strings decoded to each field's type)."""
+    (values as given, or strings decoded to each field's type). `execute` (hapticlog's --execute)
+    arms a robot whose config has a dry-run switch of its own (`execute`, as franka_fr3's)."""
     from lerobot.robots.config import RobotConfig
 
-    # importing hapticlog's robot types registers them with RobotConfig
-    from hapticlog.robots import lab_iiwa, pybullet_iiwa  # noqa: F401
-
     kind = "pybullet_iiwa" if robot == "sim" else robot
+    # Importing hapticlog's robot types registers them with RobotConfig: only the one asked for, so a
+    # real arm's commands do not load PyBullet (which prints its build line on import).
+    import importlib
+
+    for name in _OWN_TYPES if kind not in _OWN_TYPES else (kind,):
+        importlib.import_module(f"hapticlog.robots.{name}")
     if kind not in RobotConfig.get_known_choices():
         register_robot_types()
     try:
@@ -70,7 +78,10 @@ def make_robot_from_spec(robot: str = "sim", options: dict | None = None):
     except KeyError:
         known = ", ".join(sorted(RobotConfig.get_known_choices()))
         raise HapticlogError(f"unknown robot type {robot!r}; known: sim, {known}") from None
-    config = config_from_options(config_class, dict(options or {}), "--robot-option", f"robot {robot!r}")
+    options = dict(options or {})
+    if execute and "execute" in {f.name for f in dataclasses.fields(config_class)}:
+        options.setdefault("execute", "true")
+    config = config_from_options(config_class, options, "--robot-option", f"robot {robot!r}")
     try:
         return make_robot(config)
     except ImportError as err:

@@ -48,6 +48,14 @@ class SimulatedRobot(KinaestheticRobot, Protocol):
     def reset_to_home(self) -> None: ...
 
 
+@runtime_checkable
+class ForceReflexRobot(Protocol):
+    """Has a force reflex of its own (a real arm's collision thresholds): the player sets it from the
+    replay's force limit before anything moves, so the arm's hard stop backs hapticlog's soft one."""
+
+    def set_force_reflex(self, max_force: float) -> None: ...
+
+
 def is_a(robot: object, protocol: type) -> bool:
     """isinstance(robot, protocol), looking through a transparent proxy (robots.pacing.PacedRobot
     exposes what it wraps as `wrapped`)."""

@@ -2,13 +2,13 @@
 
 LeRobot's command-line tools call register_third_party_plugins(), which imports this package
 (its distribution is named `lerobot_robot_*`). Importing it registers the robot types
-`pybullet_iiwa` and `lab_iiwa` (hapticlog.robots), so `--robot.type=pybullet_iiwa` works in
+`pybullet_iiwa`, `lab_iiwa` and `franka_fr3` (hapticlog.robots), so `--robot.type=pybullet_iiwa` works in
 lerobot-record, -replay, -teleoperate, -calibrate with no other flag, and makes datasets that
 LeRobot records from them use hapticlog's schema (dataset_features).
 """
 
 from hapticlog.errors import install_one_line_refusals
-from hapticlog.robots import LabIiwa, LabIiwaConfig, PyBulletIiwa, PyBulletIiwaConfig
+from hapticlog.robots import FrankaFR3, FrankaFR3Config, LabIiwa, LabIiwaConfig, PyBulletIiwa, PyBulletIiwaConfig
 
 from .dataset_features import HAPTICLOG_GROUPS, install_feature_groups
 
@@ -17,6 +17,8 @@ install_one_line_refusals()  # a hapticlog refusal inside any lerobot-* command 
 
 __all__ = [
     "HAPTICLOG_GROUPS",
+    "FrankaFR3",
+    "FrankaFR3Config",
     "LabIiwa",
     "LabIiwaConfig",
     "PyBulletIiwa",

@@ -1,0 +1,446 @@
+"""A Franka Research 3 arm driven through franky (libfranka's Python client), registered as the LeRobot
+robot type `franka_fr3` (docs/robots.md).
+
+What hapticlog needs of an arm (hapticlog.robots.protocol) over libfranka's own network protocol, so the
+driver is tested against `franky-sim` (a MuJoCo server speaking that protocol on loopback) exactly as it
+talks to a real arm:
+
+* action `{"x", "y", "z"}`: the sponge's contact-face centre, m, in the arm's base frame (hapticlog's
+  world: +z up, the table top at `table_height`). The face is `tool_offset` beyond franky's end-effector
+  frame along its z axis; the orientation is held face down. A target is handed to a streaming Cartesian
+  impedance controller (franky's `CartesianImpedanceTracker`, 1 kHz inside libfranka) with the velocity
+  of the last step as feed-forward; `send_action` never blocks. A target outside the workspace box is
+  refused before anything is sent; a step longer than `max_relative_target` is clipped to it (as LeRobot's
+  own arms do) and the clipped action is returned.
+* observation `{"x", "y", "z", "fx", "fy", "fz", "tx", "ty", "tz"}`: the measured face position and the
+  wrench the environment applies on the sponge, world-aligned (pressing on the table gives fz > 0). The
+  wrench is libfranka's estimate `O_F_ext_hat_K` negated (libfranka reports the wrench the arm exerts,
+  libfranka issue #26), with torques about the stiffness frame K, which is the end-effector frame by
+  default: set that frame at the sponge mount (the flange face of hapticlog's convention). Read at the
+  moment of the call; tared by `tare()` (which `connect()` runs in free air).
+* `execute=False` (the default) is a dry run: the arm is connected and read, and `send_action` and the
+  guiding mode are refused in one line naming `--robot.execute=true`. `hapticlog replay --execute` and
+  `record demo --execute` set it; LeRobot's CLIs take `--robot.execute=true`.
+* Safety: franky's collision thresholds (the arm's own reflex, checked at 1 kHz) are set from
+  `force_limit` at connect, and from the replay's force limit (`set_force_reflex`, `REFLEX_MARGIN` above
+  it so hapticlog's soft stop acts first); a reflex, a controller error or a lost connection raises
+  `ArmFault`, one line, on the next call. libfranka's real-time requirement is enforced (`realtime=auto`)
+  unless the host is a loopback address, where only a simulator can be.
+* Kinaesthetic demonstrations (`start_kinaesthetic`): the translational stiffness goes to zero and the
+  orientation stays held, so a person guides the sponge by hand in x, y, z against a little damping while
+  libfranka compensates gravity; every `get_observation` is then the measurement of where they moved it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import ipaddress
+import math
+import socket
+import time
+from typing import Any
+
+import numpy as np
+from lerobot.robots.config import RobotConfig
+from lerobot.robots.robot import Robot
+
+from hapticlog.errors import HapticlogError
+from hapticlog.limits import ABOVE_TABLE, BELOW_TABLE, HardLimits, SafetyLimits
+from hapticlog.workspace import DEFAULT_TABLE_HEIGHT, check_table_height
+
+_POS = ("x", "y", "z")
+_OBS = ("x", "y", "z", "fx", "fy", "fz", "tx", "ty", "tz")
+PERIOD = 0.01  # s, hapticlog's control period (100 Hz)
+# The face-down orientation: 180 degrees about x (franky's quaternions are x, y, z, w), the pose
+# franky-sim's FR3 starts in, with the hand's z axis pointing at the table.
+FACE_DOWN = (1.0, 0.0, 0.0, 0.0)
+# Collision thresholds above the replay's force limit: hapticlog's monitor (hold, then lift clear) acts
+# first; the arm's reflex (a hard stop) only if the force overshoots between two 10 ms checks.
+REFLEX_MARGIN = 1.25
+SETTLED_JOINT_SPEED = 1e-3  # rad/s: the arm is at rest after the move home
+SETTLE_TIMEOUT = 3.0  # s
+GUIDING_DAMPING = 20.0  # N s/m, translational, while a person guides the arm (no stiffness)
+
+
+class ArmFault(HapticlogError):
+    """The arm stopped on its own (a reflex, a controller error) or the connection to it was lost."""
+
+
+@RobotConfig.register_subclass("franka_fr3")
+@dataclasses.dataclass
+class FrankaFR3Config(RobotConfig):
+    host: str = "172.16.0.2"  # the arm's FCI address (Franka's default for the control box)
+    execute: bool = False  # dry run unless true: connected and read, never moved
+    table_height: float = DEFAULT_TABLE_HEIGHT  # m, base-frame z of the table top
+    # the workspace box (m, base frame); None: the table footprint, 4 cm below to 30 cm above its top
+    box_min: tuple[float, float, float] | None = None
+    box_max: tuple[float, float, float] | None = None
+    tool_offset: float = 0.04  # m from franky's end-effector frame to the sponge face (the sponge's thickness)
+    home_x: float = 0.55  # m, where connect() puts the face (execute only): over the table, like the sim's home
+    home_y: float = 0.0
+    home_clearance: float = 0.01  # m above the table top at home (the exploration descends at most 20 mm)
+    # N, franky's force collision threshold (the arm's reflex); a replay's force limit may be at most
+    # force_limit / REFLEX_MARGIN (60 N: hapticlog's default), so hapticlog's soft stop comes first
+    force_limit: float = 75.0
+    torque_limit: float = 20.0  # N m, franky's joint-torque collision threshold
+    stiffness: float = 3000.0  # N/m, translational impedance while tracking (Franka's recommended maximum)
+    rotational_stiffness: float = 150.0  # N m/rad, holds the face down
+    max_relative_target: float = (
+        0.0025  # m per 10 ms step (0.25 m/s, hapticlog's speed limit): longer steps are clipped
+    )
+    realtime: str = (
+        "auto"  # auto: enforce libfranka's real-time requirement unless the host is loopback; enforce; ignore
+    )
+    home_dynamics: float = 0.1  # franky's relative dynamics factor for the motion home
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_table_height(self.table_height)
+        if self.realtime not in ("auto", "enforce", "ignore"):
+            raise ValueError(f"realtime={self.realtime!r}: use auto, enforce or ignore")
+        if self.realtime == "ignore" and not _is_loopback(self.host):
+            raise ValueError(
+                f"realtime=ignore is only for a simulator on a loopback address; {self.host} is a real arm, "
+                "which libfranka must drive from a real-time kernel (docs/robots.md)"
+            )
+        for name in ("tool_offset", "force_limit", "torque_limit", "stiffness", "rotational_stiffness"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value}")
+        if not (0 < self.max_relative_target <= 0.0025):
+            raise ValueError(f"max_relative_target must be in (0, 0.0025] m per step, got {self.max_relative_target}")
+        if not (0 < self.home_dynamics <= 1):
+            raise ValueError(f"home_dynamics must be in (0, 1], got {self.home_dynamics}")
+        if not (0 < self.home_clearance <= 0.02):
+            raise ValueError(
+                f"home_clearance must be in (0, 0.02] m (the exploration descends at most 20 mm), got {self.home_clearance}"
+            )
+        self.limits()  # the box: refused here, before anything connects
+
+    def limits(self) -> SafetyLimits:
+        """The driver's own box (its default as hapticlog's replay box on this table)."""
+        table = SafetyLimits.for_table(self.table_height)
+        lo = table.box_min if self.box_min is None else self.box_min
+        hi = table.box_max if self.box_max is None else self.box_max
+        try:
+            return dataclasses.replace(table, box_min=lo, box_max=hi)
+        except HapticlogError as err:
+            raise ValueError(str(err)) from None
+
+
+def _is_loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+    except (OSError, ValueError):
+        return False
+
+
+class FrankaFR3(Robot):
+    config_class = FrankaFR3Config
+    name = "franka_fr3"
+
+    def __init__(self, config: FrankaFR3Config):
+        super().__init__(config)
+        self.config = config
+        self.cameras: dict = {}  # LeRobot's loops size their image writers by len(robot.cameras)
+        self._box = config.limits()
+        self._arm: Any = None  # franky.Robot once connected
+        self._tracker: Any = None  # the streaming impedance controller, started by the first command
+        self._target: np.ndarray | None = None  # last commanded face position
+        self._tare = np.zeros(6)
+        self._kinaesthetic = False
+        self._reflex_force = config.force_limit
+        self.hard_limits = HardLimits(
+            max_speed=SafetyLimits.default("max_speed"),
+            max_acceleration=SafetyLimits.default("max_acceleration"),
+            max_force=config.force_limit / REFLEX_MARGIN,
+            max_below_table=BELOW_TABLE,
+            max_above_table=ABOVE_TABLE,
+            max_start_jump=SafetyLimits.default("max_start_jump"),
+            source="franka_fr3: hapticlog's default speed and box limits, force at --robot.force_limit (the arm's reflex)",
+        )
+
+    # -- LeRobot's Robot interface ------------------------------------------------------------
+
+    @property
+    def observation_features(self) -> dict:
+        return dict.fromkeys(_OBS, float)
+
+    @property
+    def action_features(self) -> dict:
+        return dict.fromkeys(_POS, float)
+
+    @property
+    def is_connected(self) -> bool:
+        return self._arm is not None
+
+    @property
+    def is_calibrated(self) -> bool:
+        return True
+
+    def calibrate(self) -> None:
+        """Nothing to calibrate: the FR3 knows its joint offsets; the wrench is tared at connect."""
+
+    def configure(self) -> None:
+        """Collision thresholds are set at connect and by set_force_reflex."""
+
+    @property
+    def table_height(self) -> float:
+        return self.config.table_height
+
+    @property
+    def home_position(self) -> np.ndarray:
+        c = self.config
+        return np.array([c.home_x, c.home_y, c.table_height + c.home_clearance])
+
+    def connect(self, calibrate: bool = True) -> None:
+        if self._arm is not None:
+            from lerobot.utils.errors import DeviceAlreadyConnectedError
+
+            raise DeviceAlreadyConnectedError(f"{self} already connected")
+        try:
+            import franky
+        except ImportError as err:
+            raise HapticlogError(f"franka_fr3 needs franky-control (pip install franky-control): {err}") from None
+        c = self.config
+        enforce = c.realtime == "enforce" or (c.realtime == "auto" and not _is_loopback(c.host))
+        realtime = franky.RealtimeConfig.Enforce if enforce else franky.RealtimeConfig.Ignore
+        with self._faults("connecting"):
+            arm = franky.Robot(c.host, realtime_config=realtime, relative_dynamics_factor=c.home_dynamics)
+            arm.recover_from_errors()
+        self._arm = arm
+        try:
+            self._set_collision_thresholds(c.force_limit)
+            if c.execute:
+                self._move_home()
+            self.tare()
+        except BaseException:
+            self._arm = None
+            raise
+
+    def disconnect(self) -> None:
+        """Stop the controller (the arm holds still under libfranka's own brakes/idle), then let go."""
+        if self._arm is None:
+            return
+        try:
+            self._stop_tracker()
+        finally:
+            self._arm = None
+            self._kinaesthetic = False
+
+    def get_observation(self) -> dict[str, float]:
+        arm = self._connected()
+        with self._faults("reading the arm"):
+            state = arm.state
+            pose = arm.current_pose.end_effector_pose
+            wrench = 0.0 - np.asarray(state.O_F_ext_hat_K, dtype=float) - self._tare  # 0.0 -: no -0.0
+        if self._tracker is not None and not arm.is_in_control:
+            self._raise_fault()
+        face = self._face(np.asarray(pose.translation, dtype=float), pose.quaternion)
+        return dict(zip(_OBS, [*face.tolist(), *wrench.tolist()], strict=True))
+
+    def send_action(self, action: dict[str, float]) -> dict[str, float]:
+        arm = self._connected()
+        if self._kinaesthetic:
+            raise HapticlogError("the arm is in kinaesthetic (guiding) mode and takes no commands")
+        target = _xyz_of(action)
+        if not self._box.in_box(target):
+            raise HapticlogError(
+                f"franka_fr3: target {np.round(target, 4).tolist()} m is outside the workspace box "
+                f"{np.round(self._box.box_min, 4).tolist()} .. {np.round(self._box.box_max, 4).tolist()} m "
+                "(--robot.box_min/box_max); nothing was sent"
+            )
+        if not self.config.execute:
+            raise HapticlogError(
+                "franka_fr3 is in dry run (execute=false): nothing was moved; pass --robot.execute=true "
+                "(hapticlog: --execute) to move the arm"
+            )
+        previous = self._target if self._target is not None else self._measured_face()
+        step = target - previous
+        length = float(np.linalg.norm(step))
+        if length > self.config.max_relative_target:
+            target = previous + step * (self.config.max_relative_target / length)
+        self._ensure_tracker(arm)
+        import franky
+
+        with self._faults("commanding the arm"):
+            if not arm.is_in_control:
+                self._raise_fault()
+            velocity = (target - previous) / PERIOD
+            self._tracker.set_target(self._ee_pose(target), franky.Twist(velocity, [0.0, 0.0, 0.0]))
+        self._target = target
+        return dict(zip(_POS, target.tolist(), strict=True))
+
+    # -- hapticlog's extras -------------------------------------------------------------------
+
+    def tare(self) -> None:
+        """Zero the wrench where the arm is now (in free air, before an exploration)."""
+        arm = self._connected()
+        with self._faults("reading the arm"):
+            samples = []
+            for _ in range(10):
+                samples.append(-np.asarray(arm.state.O_F_ext_hat_K, dtype=float))
+                time.sleep(0.002)
+        self._tare = np.mean(samples, axis=0)
+
+    def set_force_reflex(self, max_force: float) -> None:
+        """franky's collision thresholds from a replay's force limit: REFLEX_MARGIN above it, never above
+        force_limit; joint torques at torque_limit."""
+        self._set_collision_thresholds(min(max_force * REFLEX_MARGIN, self.config.force_limit))
+
+    def _set_collision_thresholds(self, force: float) -> None:
+        arm = self._connected()
+        torque = self.config.torque_limit
+        with self._faults("setting the collision thresholds"):
+            arm.set_collision_behavior([torque] * 7, [force, force, force, torque, torque, torque])
+        self._reflex_force = force
+
+    @property
+    def reflex_force(self) -> float:
+        return self._reflex_force
+
+    @property
+    def kinaesthetic(self) -> bool:
+        return self._kinaesthetic
+
+    def start_kinaesthetic(self, follower=None) -> None:
+        """Guiding mode: no translational stiffness (a person moves the sponge), the face held down."""
+        if follower is not None:
+            raise HapticlogError("franka_fr3 is a real arm: a person guides it, there is no simulated follower")
+        arm = self._connected()
+        if not self.config.execute:
+            raise HapticlogError(
+                "franka_fr3 is in dry run (execute=false): the guiding mode drives the arm's torques; pass "
+                "--robot.execute=true (hapticlog: --execute)"
+            )
+        self._ensure_tracker(arm)
+        with self._faults("starting the guiding mode"):
+            self._tracker.set_target(self._ee_pose(self._measured_face()))
+            d = GUIDING_DAMPING
+            self._tracker.set_gains(
+                translational_stiffness=0.0, damping=[d, d, d, *[2 * math.sqrt(self.config.rotational_stiffness)] * 3]
+            )
+        self._kinaesthetic = True
+
+    def stop_kinaesthetic(self) -> None:
+        """Back to tracking, holding where the person left the sponge."""
+        if not self._kinaesthetic:
+            return
+        self._kinaesthetic = False
+        face = self._measured_face()
+        with self._faults("ending the guiding mode"):
+            from franky import CRITICAL
+
+            self._tracker.set_target(self._ee_pose(face))
+            self._tracker.set_gains(translational_stiffness=self.config.stiffness, damping=CRITICAL)
+        self._target = face
+
+    # -- internals ----------------------------------------------------------------------------
+
+    def _connected(self):
+        if self._arm is None:
+            from lerobot.utils.errors import DeviceNotConnectedError
+
+            raise DeviceNotConnectedError(f"{self} is not connected. Run `.connect()` first.")
+        return self._arm
+
+    def _face(self, ee_translation: np.ndarray, quaternion) -> np.ndarray:
+        x, y, z, w = (float(v) for v in quaternion)
+        # the end-effector frame's z axis in the base frame (third column of the rotation matrix)
+        z_axis = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+        return ee_translation + self.config.tool_offset * z_axis
+
+    def _ee_pose(self, face: np.ndarray):
+        import franky
+
+        down = np.array([0.0, 0.0, -1.0])  # FACE_DOWN's z axis
+        return franky.Affine((face - self.config.tool_offset * down).tolist(), list(FACE_DOWN))
+
+    def _measured_face(self) -> np.ndarray:
+        return np.array([self.get_observation()[k] for k in _POS])
+
+    def _move_home(self) -> None:
+        import franky
+
+        with self._faults("moving home"):
+            self._arm.move(franky.CartesianMotion(self._ee_pose(self.home_position)))
+            # The planned motion ends on its reference, not with the arm at rest: a controller started
+            # while it still moves takes over that motion (measured on franky-sim: a 6-8 mm kick when the
+            # impedance controller starts right after the move, under 0.1 mm once settled).
+            deadline = time.monotonic() + SETTLE_TIMEOUT
+            while np.abs(np.asarray(self._arm.state.dq)).max() > SETTLED_JOINT_SPEED and time.monotonic() < deadline:
+                time.sleep(0.01)
+        self._target = None
+
+    def _ensure_tracker(self, arm) -> None:
+        if self._tracker is not None and arm.is_in_control:
+            return
+        if self._tracker is not None:
+            self._raise_fault()
+        import franky
+
+        c = self.config
+        with self._faults("starting the impedance controller"):
+            self._tracker = franky.CartesianImpedanceTracker(
+                arm, translational_stiffness=c.stiffness, rotational_stiffness=c.rotational_stiffness
+            )
+
+    def _stop_tracker(self) -> None:
+        tracker, self._tracker = self._tracker, None
+        if tracker is None:
+            return
+        with self._faults("stopping the controller"):
+            tracker.stop()
+
+    def _raise_fault(self):
+        """The controller ended on its own: libfranka's stored error (a reflex, a limit) as one line."""
+        self._tracker = None
+        reason = "the controller stopped"
+        try:
+            self._arm.join_motion(timeout=0.5)
+        except Exception as err:  # franky's ControlException carries libfranka's reason
+            reason = _one_line(err)
+        raise ArmFault(f"franka_fr3 at {self.config.host}: the arm stopped: {reason}; the motion was aborted")
+
+    def _faults(self, doing: str):
+        return _FrankyFaults(self.config.host, doing)
+
+
+class _FrankyFaults:
+    """franky's exceptions (network, control, realtime, command) inside a block as one ArmFault line."""
+
+    def __init__(self, host: str, doing: str) -> None:
+        self.host, self.doing = host, doing
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, err, tb):
+        if err is None or isinstance(err, HapticlogError) or not isinstance(err, Exception):
+            return False
+        import franky
+
+        franky_errors = (franky.Exception, franky.NetworkException, franky.ControlException, RuntimeError)
+        if not isinstance(err, franky_errors):
+            return False
+        lost = isinstance(err, franky.NetworkException) or "Net" in type(err).__name__ or "Network" in str(err)
+        what = "lost the connection" if lost else "failed"
+        hint = ""
+        if isinstance(err, franky.RealtimeException) or "realtime" in str(err).lower():
+            hint = " (libfranka needs a real-time kernel on a real arm: docs/robots.md)"
+        raise ArmFault(f"franka_fr3 at {self.host}: {self.doing} {what}: {_one_line(err)}{hint}") from None
+
+
+def _one_line(err: BaseException) -> str:
+    text = " ".join(str(err).split()) or type(err).__name__
+    return text[:300]
+
+
+def _xyz_of(action) -> np.ndarray:
+    try:
+        out = np.array([float(action[k]) for k in _POS])
+    except KeyError as err:
+        raise HapticlogError(f"action is missing {err.args[0]!r}; expected keys x, y, z") from None
+    if not np.all(np.isfinite(out)):
+        raise HapticlogError(f"action {out.tolist()} is not finite")
+    return out

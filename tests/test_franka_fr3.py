@@ -1,0 +1,265 @@
+"""The franka_fr3 driver over libfranka's own network protocol, against a franky-sim server (MuJoCo, on a
+loopback address of its own) that each test module starts and stops: connect, home, dry run, plan
+refusals before motion, an open-loop replay of a recorded wipe with its tracking error, the replay
+recorded as a LeRobot dataset, the guiding mode, the server killed mid-motion, and lerobot-replay.
+franky-sim reports a zero external wrench and has no table or sponge: contact is not tested here."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hapticlog.errors import HapticlogError
+
+BIN = Path(sys.executable).parent
+
+
+class FrankySim:
+    """A franky-sim server on its own loopback address, started and stopped by the test."""
+
+    def __init__(self, log: Path) -> None:
+        self.host = f"127.{random.randint(1, 254)}.{random.randint(1, 254)}.{random.randint(2, 254)}"
+        self.log = log
+        self.proc: subprocess.Popen | None = None
+
+    def start(self) -> FrankySim:
+        out = open(self.log, "a")  # noqa: SIM115 (the server writes to it until stopped)
+        self.proc = subprocess.Popen(
+            [str(BIN / "franky-sim"), "-s", "mujoco", "--hostname", self.host],
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+        deadline = time.monotonic() + 60
+        while "Connect to the server" not in self.log.read_text():
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"franky-sim did not start:\n{self.log.read_text()[-2000:]}")
+            time.sleep(0.1)
+        return self
+
+    def kill(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(timeout=10)
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    server = FrankySim(tmp_path_factory.mktemp("franky_sim") / "server.log").start()
+    yield server
+    server.kill()
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    from hapticlog.record.recorder import record_demos
+    from hapticlog.sponges import GRID
+
+    root = tmp_path_factory.mktemp("demos") / "d"
+    record_demos(root, [GRID["k2-f2"]], seed=0)
+    return root
+
+
+def _arm(host: str, **options):
+    from hapticlog.robots.factory import make_robot_from_spec
+
+    return make_robot_from_spec("franka_fr3", {"host": host, **options})
+
+
+def _xyz(obs: dict) -> np.ndarray:
+    return np.array([obs["x"], obs["y"], obs["z"]])
+
+
+def _hl(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([str(BIN / "hapticlog"), *args], capture_output=True, text=True, timeout=timeout)
+
+
+def test_dry_run_connects_reads_and_refuses_to_move(sim):
+    arm = _arm(sim.host)
+    arm.connect()
+    try:
+        obs = arm.get_observation()
+        assert set(obs) == {"x", "y", "z", "fx", "fy", "fz", "tx", "ty", "tz"}
+        before = _xyz(obs)
+        with pytest.raises(HapticlogError, match=r"dry run \(execute=false\).*--robot.execute=true"):
+            arm.send_action({"x": before[0], "y": before[1], "z": before[2] - 0.001})
+        with pytest.raises(HapticlogError, match="dry run"):
+            arm.start_kinaesthetic()
+        time.sleep(0.2)
+        assert np.linalg.norm(_xyz(arm.get_observation()) - before) < 1e-4  # nothing moved
+        assert not arm._arm.is_in_control  # no controller was ever started
+    finally:
+        arm.disconnect()
+
+
+def test_connect_goes_home_and_an_unsafe_plan_is_refused_before_motion(sim):
+    from hapticlog.replay.player import default_limits, replay_motion
+    from hapticlog.replay.safety import SafetyError
+
+    arm = _arm(sim.host, execute="true")
+    arm.connect()
+    try:
+        home = _xyz(arm.get_observation())
+        assert np.linalg.norm(home - arm.home_position) < 2e-3, (home, arm.home_position)
+        assert abs(arm.get_observation()["fz"]) < 1e-9  # tared (franky-sim's wrench is zero anyway)
+        # the box: a motion leaving the table's footprint, refused by hapticlog's plan check
+        away = np.linspace(home, home + np.array([0.5, 0.0, 0.0]), 400)
+        with pytest.raises(SafetyError, match="leaves the workspace box at frame 280"):
+            replay_motion(arm, away, default_limits(arm))
+        # and a target outside the driver's own box, refused by the driver itself (lerobot-replay's path)
+        with pytest.raises(
+            HapticlogError,
+            match=r"is outside the workspace box \[0.3, -0.4, 0.16\] .. \[0.9, 0.4, 0.5\] m .*nothing was sent",
+        ):
+            arm.send_action({"x": 1.5, "y": 0.0, "z": home[2]})
+        time.sleep(0.2)
+        assert np.linalg.norm(_xyz(arm.get_observation()) - home) < 1e-4
+        assert not arm._arm.is_in_control
+    finally:
+        arm.disconnect()
+
+
+def test_a_step_above_the_speed_limit_is_an_option_refused():
+    with pytest.raises(HapticlogError, match="max_relative_target"):
+        _arm("127.0.0.1", max_relative_target="0.01")
+
+
+def test_realtime_is_only_relaxed_on_a_loopback_address():
+    from hapticlog.robots.franka_fr3 import FrankaFR3Config, _is_loopback
+
+    assert _is_loopback("127.0.0.1") and _is_loopback("localhost") and not _is_loopback("172.16.0.2")
+    with pytest.raises(HapticlogError, match="realtime=ignore is only for a simulator"):
+        _arm("172.16.0.2", realtime="ignore")
+    assert FrankaFR3Config(host="127.0.0.1", realtime="ignore").realtime == "ignore"
+
+
+def test_replay_of_a_recorded_wipe_prints_its_tracking_error_and_records_it(sim, demos, tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from hapticlog.dataset.reader import HapticDataset
+    from hapticlog.episode import WIPE_FRAMES
+
+    out = tmp_path / "replays"
+    args = ["replay", "--robot", "franka_fr3", "--robot-option", f"host={sim.host}", "--dataset", str(demos)]
+    dry = _hl(*args, "--episode", "0")
+    assert dry.returncode == 0, dry.stderr
+    assert "dry run" in dry.stdout and "pass --execute" in dry.stdout
+    proc = _hl(*args, "--episode", "0", "--execute", "--record-root", str(out))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert f"{WIPE_FRAMES}/{WIPE_FRAMES} frames" in proc.stdout
+    line = next(x for x in proc.stdout.splitlines() if x.startswith("tracking error"))
+    mean_mm = float(line.split("mean ")[1].split(" mm")[0])
+    max_mm = float(line.split("max ")[1].split(" mm")[0])
+    assert 0.0 < mean_mm < 10.0 and max_mm < 25.0, line  # an impedance controller at 3000 N/m, open loop
+    ds = LeRobotDataset("hapticlog/replays", root=out)
+    assert ds.num_episodes == 1 and ds.num_frames == WIPE_FRAMES  # no exploration on a real arm
+    rec = HapticDataset.open(out, "replay").sponge_records[0]
+    assert rec["completed"] is True and abs(rec["tracking_error"]["mean_m"] * 1000 - mean_mm) < 0.01
+    played = HapticDataset.open(out, "replay").episode(0)
+    want = HapticDataset.open(demos).episode(0).state[-WIPE_FRAMES:]
+    assert np.abs(played.action - want).max() < 1e-6  # the demonstration's wipe was commanded as recorded
+
+
+def test_guiding_mode_streams_measurements_and_refuses_commands(sim):
+    arm = _arm(sim.host, execute="true")
+    arm.connect()
+    try:
+        arm.start_kinaesthetic()
+        assert arm.kinaesthetic
+        start = _xyz(arm.get_observation())
+        with pytest.raises(HapticlogError, match="kinaesthetic"):
+            arm.send_action({"x": start[0], "y": start[1], "z": start[2]})
+        track = []
+        for _ in range(100):  # 1 s at 100 Hz, nobody pushing: gravity compensated, the arm stays put
+            track.append(_xyz(arm.get_observation()))
+            time.sleep(0.01)
+        assert np.linalg.norm(np.array(track) - start, axis=1).max() < 5e-3
+        with pytest.raises(HapticlogError, match="no simulated follower"):
+            arm.start_kinaesthetic(follower=lambda obs: obs)
+        arm.stop_kinaesthetic()
+        assert not arm.kinaesthetic
+        here = _xyz(arm.get_observation())
+        sent = arm.send_action({"x": here[0], "y": here[1], "z": here[2] + 0.001})
+        assert abs(sent["z"] - here[2] - 0.001) < 1e-9
+        # a 10 mm step is clipped to 2.5 mm (0.25 m/s at 100 Hz), as LeRobot's arms clip max_relative_target
+        sent = arm.send_action({"x": here[0], "y": here[1], "z": here[2] + 0.011})
+        assert abs(sent["z"] - (here[2] + 0.001 + 0.0025)) < 1e-9
+    finally:
+        arm.disconnect()
+
+
+def test_record_demo_on_the_arm_needs_execute_and_refuses_without_contact(sim, tmp_path):
+    root = tmp_path / "demos"
+    args = ["record", "demo", "--root", str(root), "--sponges", "k2-f2", "--robot", "franka_fr3"]
+    args += ["--robot-option", f"host={sim.host}"]
+    dry = _hl(*args)
+    assert dry.returncode == 2 and "pass --execute" in dry.stderr and len(dry.stderr.strip().splitlines()) == 1
+    # franky-sim has no table: the exploration's descent finds no contact and stops, one line
+    proc = subprocess.run(
+        [str(BIN / "hapticlog"), *args, "--execute"], input="\n\n\n", capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "contact" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+
+
+def test_server_killed_mid_motion_gives_one_line_and_keeps_the_dataset(demos, tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from hapticlog.episode import WIPE_FRAMES
+
+    server = FrankySim(tmp_path / "server.log").start()
+    out = tmp_path / "replays"
+    args = ["replay", "--robot", "franka_fr3", "--robot-option", f"host={server.host}", "--dataset", str(demos)]
+    args += ["--episode", "0", "--execute", "--record-root", str(out)]
+    try:
+        first = _hl(*args)
+        assert first.returncode == 0, first.stderr
+        proc = subprocess.Popen(
+            [str(BIN / "hapticlog"), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        time.sleep(12)  # start-up, connect, home, then well into the 20 s wipe
+        assert proc.poll() is None
+        server.kill()
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        server.kill()
+    assert proc.returncode == 2, stdout + stderr
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and "franka_fr3 at" in lines[0], stderr
+    ds = LeRobotDataset("hapticlog/replays", root=out)  # the finished replay is intact
+    assert ds.num_episodes == 1 and ds.num_frames == WIPE_FRAMES
+
+
+@pytest.mark.slow
+def test_lerobot_replay_plays_a_demonstration_on_the_arm(sim, demos, tmp_path):
+    from hapticlog.dataset.reader import HapticDataset
+
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_LEROBOT_CALIBRATION": str(tmp_path / "calibration")}
+    base = ["--robot.type=franka_fr3", f"--robot.host={sim.host}", "--dataset.repo_id=local/d"]
+    base += [f"--dataset.root={demos}", "--dataset.episode=0", "--play_sounds=false"]
+    dry = subprocess.run([str(BIN / "lerobot-replay"), *base], capture_output=True, text=True, env=env, timeout=300)
+    assert dry.returncode == 2 and "hapticlog: error: franka_fr3 is in dry run" in dry.stderr, dry.stderr[-2000:]
+    proc = subprocess.run(
+        [str(BIN / "lerobot-replay"), *base, "--robot.execute=true"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    arm = _arm(sim.host)
+    arm.connect()
+    try:
+        end = _xyz(arm.get_observation())
+    finally:
+        arm.disconnect()
+    last = HapticDataset.open(demos).episode(0).action[-1]
+    assert np.linalg.norm(end - last) < 0.01, (end, last)  # the arm followed the episode to its end
