@@ -233,7 +233,7 @@ def test_server_killed_mid_motion_gives_one_line_and_keeps_the_dataset(demos, tm
         server.kill()
     assert proc.returncode == 2, stdout + stderr
     lines = stderr.strip().splitlines()
-    assert len(lines) == 1 and "franka_fr3 at" in lines[0], stderr
+    assert len(lines) == 1 and f"franka_fr3 at {server.host}: lost the connection" in lines[0], stderr
     ds = LeRobotDataset("hapticlog/replays", root=out)  # the finished replay is intact
     assert ds.num_episodes == 1 and ds.num_frames == WIPE_FRAMES
 

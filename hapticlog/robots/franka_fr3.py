@@ -400,7 +400,8 @@ class FrankaFR3(Robot):
             self._arm.join_motion(timeout=0.5)
         except Exception as err:  # franky's ControlException carries libfranka's reason
             reason = _one_line(err)
-        raise ArmFault(f"franka_fr3 at {self.config.host}: the arm stopped: {reason}; the motion was aborted")
+        what = "lost the connection to the arm" if _is_connection_loss(reason) else "the arm stopped"
+        raise ArmFault(f"franka_fr3 at {self.config.host}: {what}: {reason}; the motion was aborted")
 
     def _faults(self, doing: str):
         return _FrankyFaults(self.config.host, doing)
@@ -423,12 +424,17 @@ class _FrankyFaults:
         franky_errors = (franky.Exception, franky.NetworkException, franky.ControlException, RuntimeError)
         if not isinstance(err, franky_errors):
             return False
-        lost = isinstance(err, franky.NetworkException) or "Net" in type(err).__name__ or "Network" in str(err)
+        lost = isinstance(err, franky.NetworkException) or _is_connection_loss(str(err))
         what = "lost the connection" if lost else "failed"
         hint = ""
         if isinstance(err, franky.RealtimeException) or "realtime" in str(err).lower():
             hint = " (libfranka needs a real-time kernel on a real arm: docs/robots.md)"
         raise ArmFault(f"franka_fr3 at {self.host}: {self.doing} {what}: {_one_line(err)}{hint}") from None
+
+
+def _is_connection_loss(reason: str) -> bool:
+    """libfranka's words for a lost link (its UDP state stream timing out, a closed TCP socket)."""
+    return any(w in reason.lower() for w in ("udp receive", "timeout", "network", "net exception", "connection"))
 
 
 def _one_line(err: BaseException) -> str:
