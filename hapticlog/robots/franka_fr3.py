@@ -14,10 +14,12 @@ talks to a real arm:
   own arms do) and the clipped action is returned.
 * observation `{"x", "y", "z", "fx", "fy", "fz", "tx", "ty", "tz"}`: the measured face position and the
   wrench the environment applies on the sponge, world-aligned (pressing on the table gives fz > 0). The
-  wrench is libfranka's estimate `O_F_ext_hat_K` negated (libfranka reports the wrench the arm exerts,
-  libfranka issue #26), with torques about the stiffness frame K, which is the end-effector frame by
-  default: set that frame at the sponge mount (the flange face of hapticlog's convention). Read at the
-  moment of the call; tared by `tare()` (which `connect()` runs in free air).
+  wrench is a wrist F/T sensor's when `ft_sensor=netft:HOST` is given (hapticlog.robots.netft; its frame
+  rotated into the base frame through the measured end-effector orientation, torques about the sensor
+  origin), else libfranka's estimate `O_F_ext_hat_K` negated (libfranka reports the wrench the arm
+  exerts, libfranka issue #26), with torques about the stiffness frame K, which is the end-effector frame
+  by default: set that frame at the sponge mount (the flange face of hapticlog's convention). Read at
+  the moment of the call; tared by `tare()` (which `connect()` runs in free air).
 * `execute=False` (the default) is a dry run: the arm is connected and read, and `send_action` and the
   guiding mode are refused in one line naming `--robot.execute=true`. `hapticlog replay --execute` and
   `record demo --execute` set it; LeRobot's CLIs take `--robot.execute=true`.
@@ -46,6 +48,7 @@ from lerobot.robots.robot import Robot
 
 from hapticlog.errors import HapticlogError
 from hapticlog.limits import ABOVE_TABLE, BELOW_TABLE, HardLimits, SafetyLimits
+from hapticlog.robots.netft import NetFT, parse_address
 from hapticlog.workspace import DEFAULT_TABLE_HEIGHT, check_table_height
 
 _POS = ("x", "y", "z")
@@ -92,6 +95,11 @@ class FrankaFR3Config(RobotConfig):
         "auto"  # auto: enforce libfranka's real-time requirement unless the host is loopback; enforce; ignore
     )
     home_dynamics: float = 0.1  # franky's relative dynamics factor for the motion home
+    # a wrist F/T sensor instead of libfranka's estimate: netft:HOST[:PORT] (ATI Net F/T, RDT over UDP)
+    ft_sensor: str | None = None
+    ft_counts_per_force: float = 1e6  # the sensor's calibration (its web page: "counts per force")
+    ft_counts_per_torque: float = 1e6
+    ft_yaw_deg: float = 0.0  # the sensor frame's rotation about the end-effector z axis, degrees
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -115,6 +123,11 @@ class FrankaFR3Config(RobotConfig):
             raise ValueError(
                 f"home_clearance must be in (0, 0.02] m (the exploration descends at most 20 mm), got {self.home_clearance}"
             )
+        if self.ft_sensor is not None:
+            parse_address(self.ft_sensor)
+        for name in ("ft_counts_per_force", "ft_counts_per_torque"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {getattr(self, name)}")
         self.limits()  # the box: refused here, before anything connects
 
     def limits(self) -> SafetyLimits:
@@ -150,6 +163,7 @@ class FrankaFR3(Robot):
         self._tare = np.zeros(6)
         self._kinaesthetic = False
         self._reflex_force = config.force_limit
+        self._ft: NetFT | None = None
         self.hard_limits = HardLimits(
             max_speed=SafetyLimits.default("max_speed"),
             max_acceleration=SafetyLimits.default("max_acceleration"),
@@ -210,12 +224,17 @@ class FrankaFR3(Robot):
             arm.recover_from_errors()
         self._arm = arm
         try:
+            if c.ft_sensor is not None:
+                host, port = parse_address(c.ft_sensor)
+                self._ft = NetFT(host, port, c.ft_counts_per_force, c.ft_counts_per_torque)
+                self._ft.start()  # before anything moves: a sensor that does not answer stops us here
             self._set_collision_thresholds(c.force_limit)
             if c.execute:
                 self._move_home()
             self.tare()
         except BaseException:
             self._arm = None
+            self._stop_sensor()
             raise
 
     def disconnect(self) -> None:
@@ -227,13 +246,14 @@ class FrankaFR3(Robot):
         finally:
             self._arm = None
             self._kinaesthetic = False
+            self._stop_sensor()
 
     def get_observation(self) -> dict[str, float]:
         arm = self._connected()
         with self._faults("reading the arm"):
             state = arm.state
             pose = arm.current_pose.end_effector_pose
-            wrench = 0.0 - np.asarray(state.O_F_ext_hat_K, dtype=float) - self._tare  # 0.0 -: no -0.0
+        wrench = self._wrench(state, pose.quaternion) - self._tare
         if self._tracker is not None and not arm.is_in_control:
             self._raise_fault()
         face = self._face(np.asarray(pose.translation, dtype=float), pose.quaternion)
@@ -276,11 +296,13 @@ class FrankaFR3(Robot):
     def tare(self) -> None:
         """Zero the wrench where the arm is now (in free air, before an exploration)."""
         arm = self._connected()
-        with self._faults("reading the arm"):
-            samples = []
-            for _ in range(10):
-                samples.append(-np.asarray(arm.state.O_F_ext_hat_K, dtype=float))
-                time.sleep(0.002)
+        samples = []
+        for _ in range(10):
+            with self._faults("reading the arm"):
+                state = arm.state
+                quaternion = arm.current_pose.end_effector_pose.quaternion
+            samples.append(self._wrench(state, quaternion))
+            time.sleep(0.002)
         self._tare = np.mean(samples, axis=0)
 
     def set_force_reflex(self, max_force: float) -> None:
@@ -345,10 +367,23 @@ class FrankaFR3(Robot):
         return self._arm
 
     def _face(self, ee_translation: np.ndarray, quaternion) -> np.ndarray:
-        x, y, z, w = (float(v) for v in quaternion)
-        # the end-effector frame's z axis in the base frame (third column of the rotation matrix)
-        z_axis = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
-        return ee_translation + self.config.tool_offset * z_axis
+        # the end-effector frame's z axis in the base frame, times the offset to the sponge face
+        return ee_translation + self.config.tool_offset * _rotation(quaternion)[:, 2]
+
+    def _wrench(self, state, quaternion) -> np.ndarray:
+        """Untared, world-aligned wrench on the sponge: the wrist sensor's, or libfranka's estimate."""
+        if self._ft is None:
+            return 0.0 - np.asarray(state.O_F_ext_hat_K, dtype=float)  # 0.0 -: no -0.0
+        yaw = math.radians(self.config.ft_yaw_deg)
+        sensor_to_ee = np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0, 0, 1]])
+        rotation = _rotation(quaternion) @ sensor_to_ee
+        reading = self._ft.read()
+        return np.concatenate([rotation @ reading[:3], rotation @ reading[3:]])
+
+    def _stop_sensor(self) -> None:
+        sensor, self._ft = self._ft, None
+        if sensor is not None:
+            sensor.stop()
 
     def _ee_pose(self, face: np.ndarray):
         import franky
@@ -430,6 +465,18 @@ class _FrankyFaults:
         if isinstance(err, franky.RealtimeException) or "realtime" in str(err).lower():
             hint = " (libfranka needs a real-time kernel on a real arm: docs/robots.md)"
         raise ArmFault(f"franka_fr3 at {self.host}: {self.doing} {what}: {_one_line(err)}{hint}") from None
+
+
+def _rotation(quaternion) -> np.ndarray:
+    """The rotation matrix of a unit quaternion in franky's order (x, y, z, w)."""
+    x, y, z, w = (float(v) for v in quaternion)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def _is_connection_loss(reason: str) -> bool:
