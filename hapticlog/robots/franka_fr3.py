@@ -46,13 +46,15 @@ import numpy as np
 from lerobot.robots.config import RobotConfig
 from lerobot.robots.robot import Robot
 
+from hapticlog.episode import POSITION_NAMES
 from hapticlog.errors import HapticlogError
 from hapticlog.limits import ABOVE_TABLE, BELOW_TABLE, HardLimits, SafetyLimits
 from hapticlog.robots.netft import NetFT, parse_address
+from hapticlog.robots.protocol import OBSERVATION_NAMES, ArmFeatures, NeedsNoCalibration
 from hapticlog.workspace import DEFAULT_TABLE_HEIGHT, check_table_height
 
-_POS = ("x", "y", "z")
-_OBS = ("x", "y", "z", "fx", "fy", "fz", "tx", "ty", "tz")
+_POS = POSITION_NAMES
+_OBS = OBSERVATION_NAMES
 PERIOD = 0.01  # s, hapticlog's control period (100 Hz)
 # The face-down orientation: 180 degrees about x (franky's quaternions are x, y, z, w), the pose
 # franky-sim's FR3 starts in, with the hand's z axis pointing at the table.
@@ -148,7 +150,7 @@ def _is_loopback(host: str) -> bool:
         return False
 
 
-class FrankaFR3(Robot):
+class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared at connect
     config_class = FrankaFR3Config
     name = "franka_fr3"
 
@@ -177,26 +179,8 @@ class FrankaFR3(Robot):
     # -- LeRobot's Robot interface ------------------------------------------------------------
 
     @property
-    def observation_features(self) -> dict:
-        return dict.fromkeys(_OBS, float)
-
-    @property
-    def action_features(self) -> dict:
-        return dict.fromkeys(_POS, float)
-
-    @property
     def is_connected(self) -> bool:
         return self._arm is not None
-
-    @property
-    def is_calibrated(self) -> bool:
-        return True
-
-    def calibrate(self) -> None:
-        """Nothing to calibrate: the FR3 knows its joint offsets; the wrench is tared at connect."""
-
-    def configure(self) -> None:
-        """Collision thresholds are set at connect and by set_force_reflex."""
 
     @property
     def table_height(self) -> float:

@@ -10,6 +10,39 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, Protocol, runtime_checkable
 
+from hapticlog.episode import POSITION_NAMES, WRENCH_NAMES
+
+OBSERVATION_NAMES = (*POSITION_NAMES, *WRENCH_NAMES)
+
+
+class NeedsNoCalibration:
+    """LeRobot's calibration hooks for a device with nothing to calibrate: the simulated arm, the
+    Franka FR3 (it knows its joint offsets), and the simulated demonstrator (a LeRobot teleoperator,
+    plugins/lerobot_teleoperator_hapticlog)."""
+
+    @property
+    def is_calibrated(self) -> bool:
+        return True
+
+    def calibrate(self) -> None:
+        pass
+
+    def configure(self) -> None:
+        pass
+
+
+class ArmFeatures:
+    """The features every hapticlog arm declares, as LeRobot's Robot properties (its loops and
+    dataset writers read them): position actions, position and wrench observations, all floats."""
+
+    @property
+    def observation_features(self) -> dict:
+        return dict.fromkeys(OBSERVATION_NAMES, float)
+
+    @property
+    def action_features(self) -> dict:
+        return dict.fromkeys(POSITION_NAMES, float)
+
 
 @runtime_checkable
 class ArmRobot(Protocol):

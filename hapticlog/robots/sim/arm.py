@@ -38,17 +38,18 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from hapticlog.episode import xyz
+from hapticlog.episode import POSITION_NAMES, xyz
 from hapticlog.errors import HapticlogError
 from hapticlog.limits import HardLimits
+from hapticlog.robots.protocol import OBSERVATION_NAMES, ArmFeatures, NeedsNoCalibration
 from hapticlog.robots.sim.scene import DEFAULT_PHYSICS_HZ, DEFAULT_TABLE_HEIGHT, WipingScene
 from hapticlog.sponges import GRID, Sponge
 from hapticlog.workspace import check_table_height
 
 DEFAULT_SPONGE = GRID["k2-f2"]
 _DEFAULT = DEFAULT_SPONGE
-_POS = ("x", "y", "z")
-_OBS = ("x", "y", "z", "fx", "fy", "fz", "tx", "ty", "tz")
+_POS = POSITION_NAMES
+_OBS = OBSERVATION_NAMES
 
 Follower = Callable[[dict[str, float]], Any]
 
@@ -115,22 +116,7 @@ class SimArmConfig:
         check_table_height(self.table_height)  # at configuration, before any dataset is made
 
 
-class NeedsNoCalibration:
-    """LeRobot's calibration hooks for a device with nothing to calibrate: the simulated arm, and
-    the simulated demonstrator (a LeRobot teleoperator, plugins/lerobot_teleoperator_hapticlog)."""
-
-    @property
-    def is_calibrated(self) -> bool:
-        return True
-
-    def calibrate(self) -> None:
-        pass
-
-    def configure(self) -> None:
-        pass
-
-
-class SimArm(NeedsNoCalibration):
+class SimArm(ArmFeatures, NeedsNoCalibration):
     name = "pybullet_iiwa"
     hard_limits = IIWA_HARD_LIMITS  # the ceiling of every replay's safety limits
 
@@ -140,15 +126,6 @@ class SimArm(NeedsNoCalibration):
         self._follower: Follower | None = None
         self.last_kinaesthetic_target: np.ndarray | None = None
         Sponge(config.stiffness, config.lateral_friction, config.spinning_friction)  # validate early
-
-    # -- features --------------------------------------------------------------------------------
-    @property
-    def observation_features(self) -> dict:
-        return dict.fromkeys(_OBS, float)
-
-    @property
-    def action_features(self) -> dict:
-        return dict.fromkeys(_POS, float)
 
     # -- lifecycle -------------------------------------------------------------------------------
     @property

@@ -35,8 +35,8 @@ from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, POSITION_NAMES
 from hapticlog.errors import HapticlogError
 from hapticlog.record.demonstrator import DemonstratorConfig, SimulatedDemonstrator
 from hapticlog.record.exploration import advance_exploration, lift_targets
+from hapticlog.robots.protocol import NeedsNoCalibration
 from hapticlog.robots.pybullet_iiwa import connected_arm
-from hapticlog.robots.sim.arm import NeedsNoCalibration
 
 from .episode_end import end_episode
 
