@@ -263,3 +263,26 @@ def test_lerobot_replay_plays_a_demonstration_on_the_arm(sim, demos, tmp_path):
         arm.disconnect()
     last = HapticDataset.open(demos).episode(0).action[-1]
     assert np.linalg.norm(end - last) < 0.01, (end, last)  # the arm followed the episode to its end
+
+
+def test_a_controller_that_ends_on_its_own_is_one_line_on_the_next_command(sim):
+    """What a reflex or the user-stop button does to libfranka's controller, brought about with franky's
+    own stop (franky-sim has no contact to trip a reflex): the next command is refused in one line."""
+    from hapticlog.robots.franka_fr3 import ArmFault
+
+    arm = _arm(sim.host, execute="true")
+    arm.connect()
+    try:
+        here = _xyz(arm.get_observation())
+        for i in range(20):
+            arm.send_action({"x": here[0], "y": here[1], "z": here[2] + 0.0001 * i})
+            time.sleep(0.01)
+        arm._arm.stop()  # libfranka ends the running control loop
+        time.sleep(0.1)
+        with pytest.raises(
+            ArmFault, match=rf"franka_fr3 at {sim.host}: the arm stopped: .*the motion was aborted"
+        ) as err:
+            arm.send_action({"x": here[0], "y": here[1], "z": here[2]})
+        assert "\n" not in str(err.value)
+    finally:
+        arm.disconnect()
