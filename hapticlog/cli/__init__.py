@@ -150,4 +150,6 @@ def main() -> None:
             file=sys.stderr,
         )
         sys.exit(1)
+    if code == 130:  # Typer turns Ctrl-C into Exit(130) itself, so the handler above never sees it
+        print("hapticlog: interrupted", file=sys.stderr)
     sys.exit(code if isinstance(code, int) else 0)

@@ -118,9 +118,18 @@ def experiment(
         typer.echo(f"[experiment] the sensitivity grid: {len(cells)} cells, estimated {_hms(total)} here in all")
     for cell in cells:
         where = (out or Path("runs")) / cell.name if config == "grid" or out is None else out
-        results = run_cell(
-            cell, where, workers=workers, say=typer.echo, replicates=replicates, plan_only=plan, ray=ray or None
-        )
+        try:
+            results = run_cell(
+                cell, where, workers=workers, say=typer.echo, replicates=replicates, plan_only=plan, ray=ray or None
+            )
+        except KeyboardInterrupt:
+            saved = len(list((where / "replicates").glob("r[0-9][0-9].json")))
+            typer.echo(
+                f"[experiment] interrupted: {saved} finished replicates are kept in {where}; run the same command "
+                "to continue (replicates that were in progress start again)",
+                err=True,
+            )
+            raise typer.Exit(130) from None
         if results is not None:
             _finish_cell(results, where / "results", docs if config != "grid" else None)
 

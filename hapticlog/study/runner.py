@@ -136,25 +136,34 @@ def run_cell(
         if ray:
             from hapticlog.scale.ray_map import ordered_map
 
-            _collect(ordered_map(_replicate_task, tasks, address=ray, block=1), out, done, todo, say, t0)
+            _collect(ordered_map(_replicate_task, tasks, address=ray, block=1), out, done, todo, say, t0, None)
         elif workers <= 1 or len(todo) == 1:
             _collect(map(_replicate_task, tasks), out, done, todo, say, t0)
         else:
             ctx = multiprocessing.get_context("fork")
             with ctx.Pool(min(workers, len(todo)), maxtasksperchild=1) as mp_pool:
-                _collect(mp_pool.imap_unordered(_replicate_task, tasks), out, done, todo, say, t0)
+                parallel = min(workers, len(todo))
+                _collect(mp_pool.imap_unordered(_replicate_task, tasks), out, done, todo, say, t0, parallel)
     records = [done[r] for r in sorted(done)]
     return report_cell(cell, out, records, seconds=time.perf_counter() - t0)
 
 
-def _collect(results, out: Path, done: dict, todo: list[int], say, t0: float) -> None:
-    """Save each replicate as it arrives (the driver writes every file) and report progress."""
+def _collect(results, out: Path, done: dict, todo: list[int], say, t0: float, parallel: int | None = 1) -> None:
+    """Save each replicate as it arrives (the driver writes every file) and report progress.
+    `parallel`: how many run at once (None: unknown, a Ray cluster's share; then the throughput so far)."""
     from hapticlog.study.lab_study import save_replicate
 
+    durations: list[float] = []
     for k, rec in enumerate(results, 1):
         done[rec["replicate"]] = save_replicate(out, rec)
         elapsed = time.perf_counter() - t0
-        eta = elapsed / k * (len(todo) - k)
+        # the finished replicates' own mean duration over the parallel workers: the first replicates
+        # of a pool all finish late together, so elapsed / k would overstate what is left
+        durations.append(rec["timing_s"].get("total", elapsed))
+        if parallel is None:
+            eta = elapsed / k * (len(todo) - k)
+        else:
+            eta = sum(durations) / len(durations) * (len(todo) - k) / parallel
         fails = sum(c["failed"] for c in rec["cases"])
         say(
             f"[experiment] replicate {rec['replicate']} done ({k}/{len(todo)}; {fails} failed playbacks; "

@@ -1,0 +1,47 @@
+"""What `hapticlog experiment` tells its user while it runs: the time left counts the workers running
+replicates side by side, and Ctrl-C says what was kept and how to continue."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from hapticlog.study.runner import _collect
+
+HL = str(Path(sys.executable).with_name("hapticlog"))
+
+
+def _record(r: int, seconds: float) -> dict:
+    return {"replicate": r, "cases": [{"failed": 0}], "timing_s": {"total": seconds}}
+
+
+def test_time_left_counts_the_parallel_workers(tmp_path):
+    said: list[str] = []
+    todo = list(range(8, 20))  # 12 to run, 2 at a time, each taking 1000 s of its worker
+    _collect(iter([_record(8, 1000.0), _record(9, 1000.0)]), tmp_path, {}, todo, said.append, time.perf_counter(), 2)
+    assert "about 1 h 31 min to go" in said[0], said  # 11 left x 1000 s / 2 workers
+    assert "about 1 h 23 min to go" in said[1], said
+    assert (tmp_path / "replicates" / "r09.json").is_file()  # each replicate saved as it arrives
+
+
+def test_ctrl_c_says_what_was_kept_and_how_to_continue(tmp_path):
+    out = tmp_path / "smoke"
+    proc = subprocess.Popen(
+        [HL, "experiment", "--config", "smoke", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout is not None
+    for line in proc.stdout:  # interrupt once the replicates are running
+        if "sim pool of" in line:
+            break
+    time.sleep(2)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert f"[experiment] interrupted: 0 finished replicates are kept in {out}; run the same command" in stderr
+    assert stderr.strip().endswith("hapticlog: interrupted")
