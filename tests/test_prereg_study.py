@@ -91,6 +91,10 @@ def test_m_trend_recovers_a_known_slope():
 def test_named_configurations():
     assert len(GRID_CELLS) == 12
     assert {CELLS[n].sensor for n in GRID_CELLS} == {"none", "lab_grade", "low_cost"}
+    # 12 distinct settings, and the primary cell's are the primary cell, not a copy computed again
+    settings = {(c.sensor, c.contact_variability, c.demonstrator_variability) for c in map(CELLS.get, GRID_CELLS)}
+    assert len(settings) == 12 and "primary" in GRID_CELLS
+    assert not any(n.startswith("grid-") and dataclasses.replace(CELLS[n], name="primary") == PRIMARY for n in CELLS)
     assert PRIMARY.architecture == "template" and PRIMARY.replicates == 20 and PRIMARY.lfd_epochs == 10000
     assert CELLS["linear"].architecture == "linear" and CELLS["equal_steps"].pretrain_epochs_for(10) == 6400
     assert CELLS["equal_steps"].pretrain_epochs_for(1000) == 200

@@ -81,22 +81,30 @@ class Cell:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
 
 
+PRIMARY = Cell("primary")
+
+
 def _grid() -> dict[str, Cell]:
+    """The 12 sensitivity cells; the one with the primary cell's settings is the primary cell itself
+    (named `primary`), so `--config grid --out DIR` reuses DIR/primary instead of computing it again."""
     out = {}
     for sensor in SENSORS:
         for contact in (False, True):
             for demo in (False, True):
                 name = f"grid-{sensor}-contact_{'on' if contact else 'off'}-demo_{'on' if demo else 'off'}"
-                out[name] = Cell(name, sensor=sensor, contact_variability=contact, demonstrator_variability=demo)
+                cell = Cell(name, sensor=sensor, contact_variability=contact, demonstrator_variability=demo)
+                if dataclasses.replace(cell, name=PRIMARY.name) == PRIMARY:
+                    cell = PRIMARY
+                out[cell.name] = cell
     return out
 
 
-PRIMARY = Cell("primary")
+GRID = _grid()
 CELLS: dict[str, Cell] = {
     "primary": PRIMARY,
     "linear": dataclasses.replace(PRIMARY, name="linear", architecture="linear"),
     "equal_steps": dataclasses.replace(PRIMARY, name="equal_steps", equal_steps=6400),
-    **_grid(),
+    **{name: cell for name, cell in GRID.items() if name != PRIMARY.name},
     # every stage on a small scale, one split (tests, trying the command out)
     "smoke": dataclasses.replace(
         PRIMARY,
@@ -111,7 +119,7 @@ CELLS: dict[str, Cell] = {
         splits=("friction_interpolation",),
     ),
 }
-GRID_CELLS = tuple(n for n in CELLS if n.startswith("grid-"))
+GRID_CELLS = tuple(GRID)  # the primary cell among them
 
 
 def get_cell(name: str) -> Cell:
