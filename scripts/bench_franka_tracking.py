@@ -46,7 +46,7 @@ def paced(n: int):
 def run_driver(host: str, feed_forward: bool) -> np.ndarray:
     from hapticlog.robots.factory import make_robot_from_spec
 
-    arm = make_robot_from_spec("franka_fr3", {"host": host}, execute=True)
+    arm = make_robot_from_spec("franka_fr3", {"host": host, "table_height": "0.2"}, execute=True)
     arm.connect()
     try:
         path = circle(arm.home_position)

@@ -71,7 +71,7 @@ def demos(tmp_path_factory):
 def _arm(host: str, **options):
     from hapticlog.robots.factory import make_robot_from_spec
 
-    return make_robot_from_spec("franka_fr3", {"host": host, **options})
+    return make_robot_from_spec("franka_fr3", {"host": host, "table_height": "0.2", **options})
 
 
 def _xyz(obs: dict) -> np.ndarray:
@@ -138,7 +138,7 @@ def test_realtime_is_only_relaxed_on_a_loopback_address():
     assert _is_loopback("127.0.0.1") and _is_loopback("localhost") and not _is_loopback("172.16.0.2")
     with pytest.raises(HapticlogError, match="realtime=ignore is only for a simulator"):
         _arm("172.16.0.2", realtime="ignore")
-    assert FrankaFR3Config(host="127.0.0.1", realtime="ignore").realtime == "ignore"
+    assert FrankaFR3Config(host="127.0.0.1", table_height=0.2, realtime="ignore").realtime == "ignore"
 
 
 def test_replay_of_a_recorded_wipe_prints_its_tracking_error_and_records_it(sim, demos, tmp_path):
@@ -148,13 +148,24 @@ def test_replay_of_a_recorded_wipe_prints_its_tracking_error_and_records_it(sim,
     from hapticlog.episode import WIPE_FRAMES
 
     out = tmp_path / "replays"
-    args = ["replay", "--robot", "franka_fr3", "--robot-option", f"host={sim.host}", "--dataset", str(demos)]
+    args = [
+        "replay",
+        "--robot",
+        "franka_fr3",
+        "--robot-option",
+        f"host={sim.host}",
+        "--robot-option",
+        "table_height=0.2",
+    ]
+    args += ["--dataset", str(demos)]
     dry = _hl(*args, "--episode", "0")
     assert dry.returncode == 0, dry.stderr
     assert "dry run" in dry.stdout and "pass --execute" in dry.stdout
+    assert "with --execute the arm first goes home" in dry.stdout and "to [0.55, 0.0, 0.21] m" in dry.stdout
+    planned = int(dry.stdout.split("approach ")[1].split(" frames")[0])
     proc = _hl(*args, "--episode", "0", "--execute", "--record-root", str(out))
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert f"{WIPE_FRAMES}/{WIPE_FRAMES} frames" in proc.stdout
+    assert f"{WIPE_FRAMES}/{WIPE_FRAMES} frames (approach {planned} frames)" in proc.stdout  # the plan shown
     line = next(x for x in proc.stdout.splitlines() if x.startswith("tracking error"))
     mean_mm = float(line.split("mean ")[1].split(" mm")[0])
     max_mm = float(line.split("max ")[1].split(" mm")[0])
@@ -199,7 +210,7 @@ def test_guiding_mode_streams_measurements_and_refuses_commands(sim):
 def test_record_demo_on_the_arm_needs_execute_and_refuses_without_contact(sim, tmp_path):
     root = tmp_path / "demos"
     args = ["record", "demo", "--root", str(root), "--sponges", "k2-f2", "--robot", "franka_fr3"]
-    args += ["--robot-option", f"host={sim.host}"]
+    args += ["--robot-option", f"host={sim.host}", "--robot-option", "table_height=0.2"]
     dry = _hl(*args)
     assert dry.returncode == 2 and "pass --execute" in dry.stderr and len(dry.stderr.strip().splitlines()) == 1
     # franky-sim has no table: the exploration's descent finds no contact and stops, one line
@@ -217,8 +228,16 @@ def test_server_killed_mid_motion_gives_one_line_and_keeps_the_dataset(demos, tm
 
     server = FrankySim(tmp_path / "server.log").start()
     out = tmp_path / "replays"
-    args = ["replay", "--robot", "franka_fr3", "--robot-option", f"host={server.host}", "--dataset", str(demos)]
-    args += ["--episode", "0", "--execute", "--record-root", str(out)]
+    args = [
+        "replay",
+        "--robot",
+        "franka_fr3",
+        "--robot-option",
+        f"host={server.host}",
+        "--robot-option",
+        "table_height=0.2",
+    ]
+    args += ["--dataset", str(demos), "--episode", "0", "--execute", "--record-root", str(out)]
     try:
         first = _hl(*args)
         assert first.returncode == 0, first.stderr
@@ -243,7 +262,12 @@ def test_lerobot_replay_plays_a_demonstration_on_the_arm(sim, demos, tmp_path):
     from hapticlog.dataset.reader import HapticDataset
 
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_LEROBOT_CALIBRATION": str(tmp_path / "calibration")}
-    base = ["--robot.type=franka_fr3", f"--robot.host={sim.host}", "--dataset.repo_id=local/d"]
+    base = [
+        "--robot.type=franka_fr3",
+        f"--robot.host={sim.host}",
+        "--robot.table_height=0.2",
+        "--dataset.repo_id=local/d",
+    ]
     base += [f"--dataset.root={demos}", "--dataset.episode=0", "--play_sounds=false"]
     dry = subprocess.run([str(BIN / "lerobot-replay"), *base], capture_output=True, text=True, env=env, timeout=300)
     assert dry.returncode == 2 and "hapticlog: error: franka_fr3 is in dry run" in dry.stderr, dry.stderr[-2000:]
@@ -284,5 +308,113 @@ def test_a_controller_that_ends_on_its_own_is_one_line_on_the_next_command(sim):
         ) as err:
             arm.send_action({"x": here[0], "y": here[1], "z": here[2]})
         assert "\n" not in str(err.value)
+    finally:
+        arm.disconnect()
+
+
+def test_the_dry_run_checks_the_drivers_own_box(sim, demos):
+    """A motion outside the driver's box (here narrowed above the demonstration's lowest point) is refused
+    by the dry run and by --execute before anything moves, the move home included."""
+    arm = _arm(sim.host)
+    arm.connect()
+    before = _xyz(arm.get_observation())
+    arm.disconnect()
+    args = [
+        "replay",
+        "--robot",
+        "franka_fr3",
+        "--robot-option",
+        f"host={sim.host}",
+        "--robot-option",
+        "table_height=0.2",
+    ]
+    args += ["--robot-option", "box_min=[0.3,-0.4,0.2]", "--robot-option", "box_max=[0.9,0.4,0.5]"]
+    args += ["--dataset", str(demos), "--episode", "0"]
+    for extra in ([], ["--execute"]):
+        proc = _hl(*args, *extra)
+        assert proc.returncode == 2, proc.stdout + proc.stderr
+        assert "leaves the workspace box" in proc.stderr and "is below the minimum 0.2000 m" in proc.stderr, proc.stderr
+    arm.connect()
+    try:
+        assert np.linalg.norm(_xyz(arm.get_observation()) - before) < 1e-4  # nothing moved, not even home
+    finally:
+        arm.disconnect()
+
+
+def test_ctrl_c_in_a_replay_lifts_the_sponge_clear_and_says_so(sim, demos):
+    args = [
+        "replay",
+        "--robot",
+        "franka_fr3",
+        "--robot-option",
+        f"host={sim.host}",
+        "--robot-option",
+        "table_height=0.2",
+    ]
+    proc = subprocess.Popen(
+        [str(BIN / "hapticlog"), *args, "--dataset", str(demos), "--episode", "0", "--execute"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(12)  # into the wipe, the sponge on the table
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and stderr.strip().endswith("hapticlog: interrupted"), stderr
+    arm = _arm(sim.host)
+    arm.connect()
+    try:
+        assert arm.get_observation()["z"] > 0.2 + 0.03  # lifted clear of the table (wipe z 0.193-0.217)
+    finally:
+        arm.disconnect()
+
+
+def test_options_a_real_arm_must_get_right(sim):
+    with pytest.raises(HapticlogError, match="table_height is required for a real arm"):
+        from hapticlog.robots.factory import make_robot_from_spec
+
+        make_robot_from_spec("franka_fr3", {"host": sim.host})
+    assert _arm(sim.host, table_height="0.0").table_height == 0.0  # an arm standing on the table it wipes
+    for option, value, words in (
+        ("force_limit", "1000", "force_limit must be a positive number at most 100"),
+        ("stiffness", "100000", "stiffness must be a positive number at most 3000"),
+        ("home_x", "0.2", "the home position .* is outside the workspace box"),
+    ):
+        with pytest.raises(HapticlogError, match=words):
+            _arm(sim.host, **{option: value})
+
+
+def test_a_wrong_address_is_one_line_in_seconds():
+    from hapticlog.robots.franka_fr3 import ArmFault
+
+    free = f"127.{random.randint(1, 254)}.{random.randint(1, 254)}.1"  # no server there
+    arm = _arm(free)
+    t = time.monotonic()
+    with pytest.raises(ArmFault, match=rf"cannot reach {free}:1337 within 3 s \(Connection refused\); is host"):
+        arm.connect()
+    assert time.monotonic() - t < 3.0
+    arm = _arm("192.0.2.1")  # TEST-NET-1, no arm there: no answer, or refused by the sandbox's network
+    t = time.monotonic()
+    with pytest.raises(ArmFault, match=r"cannot reach 192.0.2.1:1337 within 3 s \([^)]+\); is host"):
+        arm.connect()
+    assert time.monotonic() - t < 3.5 and not arm.is_connected
+
+
+def test_each_exploration_on_the_arm_starts_at_home_tared(sim):
+    from hapticlog.record.exploration import explore
+    from hapticlog.robots.pacing import PacedRobot
+
+    arm = _arm(sim.host, execute="true")
+    arm.connect()
+    try:
+        here = _xyz(arm.get_observation())
+        for i in range(1, 9):  # somewhere else, as after a guided demonstration
+            arm.send_action({"x": here[0] + 0.0025 * i, "y": here[1], "z": here[2] + 0.001 * i})
+            time.sleep(0.01)
+        with pytest.raises(HapticlogError, match="no contact within 20 mm"):  # franky-sim has no table
+            explore(PacedRobot(arm))  # at 100 Hz, as record demo runs it on a real arm
+        end = _xyz(arm.get_observation())
+        home = arm.home_position
+        assert np.linalg.norm(end[:2] - home[:2]) < 2e-3 and abs(end[2] - (home[2] - 0.02)) < 3e-3, (end, home)
     finally:
         arm.disconnect()

@@ -89,14 +89,15 @@ def test_a_sensor_that_does_not_answer_is_one_line():
     with pytest.raises(HapticlogError, match="expected netft:HOST"):
         from hapticlog.robots.factory import make_robot_from_spec
 
-        make_robot_from_spec("franka_fr3", {"host": "127.0.0.1", "ft_sensor": "ati:1.2.3.4"})
+        make_robot_from_spec("franka_fr3", {"host": "127.0.0.1", "table_height": "0.2", "ft_sensor": "ati:1.2.3.4"})
 
 
 def test_franka_fr3_reads_the_wrist_sensor_world_aligned_and_tared(sim, peer):  # noqa: F811
     from hapticlog.robots.factory import make_robot_from_spec
 
     peer.counts = [300_000, 0, -700_000, 0, 0, 0]  # an offset before the tare: the sponge's weight, say
-    arm = make_robot_from_spec("franka_fr3", {"host": sim.host, "ft_sensor": f"netft:127.0.0.1:{peer.port}"})
+    options = {"host": sim.host, "table_height": "0.2", "ft_sensor": f"netft:127.0.0.1:{peer.port}"}
+    arm = make_robot_from_spec("franka_fr3", options)
     arm.connect()
     try:
         obs = arm.get_observation()

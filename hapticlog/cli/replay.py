@@ -134,6 +134,7 @@ def replay(
         max_normal_force=max_force,
         max_start_jump=max_start_jump,
     )
+    limits = rp.within_robot_box(limits, arm)  # a real arm's driver refuses targets outside its own box
     rp.check_limits(arm, limits)
     if dataset is not None:
         motion, chosen, _ = rp.dataset_motion(dataset, episode)
@@ -236,7 +237,14 @@ def _dry_run(arm, rp, limits, policy, dataset, episode, ref, simulated: bool) ->
             )
         motion = rp.policy_motion(policy, ref[1].force[:EXPLORATION_FRAMES])
         what = f"policy {policy} (from the reference demo's exploration)"
-    start, approach = rp.plan_motion(arm, motion, limits)
+    home = getattr(arm, "start_on_execute", None)  # an arm that goes home before it plays
+    if home is not None:
+        here = np.array([arm.get_observation()[k] for k in "xyz"])
+        typer.echo(
+            f"dry run: with --execute the arm first goes home: from {np.round(here, 4).tolist()} to "
+            f"{np.round(home, 4).tolist()} m (a planned motion, face down), then plays from there"
+        )
+    start, approach = rp.plan_motion(arm, motion, limits, start=home)
     plan = np.concatenate([start[None], approach, motion])
     speed = np.linalg.norm(np.diff(plan, axis=0), axis=1) * 100
     acc = np.linalg.norm(np.diff(plan, n=2, axis=0), axis=1) * 1e4

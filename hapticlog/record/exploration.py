@@ -5,8 +5,9 @@
 1. Reset. If the robot has `reset_to_home()` (the simulated arm), it is called first: joints to the
    precomputed home configuration (sponge face `HOME_CLEARANCE` = 3 mm above the table), zero
    velocities, contact caches flushed, F/T sensor tared in free air. Every episode therefore starts
-   from the identical state. A real arm is expected to be brought to the same start pose and tared
-   by its driver before the call.
+   from the identical state. A real arm whose driver can (`go_home()` and `tare()`, as franka_fr3's)
+   is sent to its start pose over the sponge and tared there; any other real arm is expected to be
+   brought there and tared before the call.
 2. First contact (not recorded; skipped when the robot's `exploration_start` is "approach", as
    the lab arm's is: then the press starts at the start pose, a fixed approach height). From the
    measured start position the end-effector target descends at the press speed (0.01 m/s, 0.1 mm per frame) until the tared normal force `fz` exceeds
@@ -41,7 +42,7 @@ from hapticlog.episode import (
     xyz_action,
 )
 from hapticlog.errors import HapticlogError
-from hapticlog.robots.protocol import SimulatedRobot, is_a
+from hapticlog.robots.protocol import HomingRobot, SimulatedRobot, is_a
 
 PRESS_SPEED = 0.01  # m/s, normal direction
 LATERAL_SPEED = 0.05  # m/s, along x
@@ -76,6 +77,9 @@ def start_exploration(robot) -> tuple[np.ndarray, float]:
     commanded target the press starts from, and the contact height."""
     if is_a(robot, SimulatedRobot):
         robot.reset_to_home()
+    elif is_a(robot, HomingRobot):  # a real arm: to its start pose over the sponge, tared in free air
+        robot.go_home()
+        robot.tare()
     target = xyz(robot.get_observation())
     if getattr(robot, "exploration_start", "contact") == "approach":
         # The robot's protocol starts the press at its fixed approach height (hapticlog.robots.lab): where

@@ -101,16 +101,17 @@ def check_motion(robot, motion, limits: SafetyLimits) -> np.ndarray:
     return motion
 
 
-def plan_motion(robot, motion, limits: SafetyLimits) -> tuple[np.ndarray, np.ndarray]:
-    """Check the motion (`check_motion`), read the current position (no motion), plan the approach
-    to motion[0] and check the whole plan (approach + motion, from the current position) against
-    the limits. Returns (start, approach); raises SafetyError."""
+def plan_motion(robot, motion, limits: SafetyLimits, start=None) -> tuple[np.ndarray, np.ndarray]:
+    """Check the motion (`check_motion`), read the current position (no motion) unless `start` is
+    given (where the arm will be: a dry run of an arm that goes home first), plan the approach to
+    motion[0] and check the whole plan (approach + motion, from the start) against the limits.
+    Returns (start, approach); raises SafetyError."""
     motion = check_motion(robot, motion, limits)
-    start = xyz(robot.get_observation())
+    start = xyz(robot.get_observation()) if start is None else np.asarray(start, dtype=float)
     if not limits.in_box(start):
         raise SafetyError(
             f"the arm is at {np.round(start, 4).tolist()}, outside the workspace box "
-            f"{list(limits.box_min)} .. {list(limits.box_max)}; move it into the box first"
+            f"{np.round(limits.box_min, 4).tolist()} .. {np.round(limits.box_max, 4).tolist()}; move it into the box first"
         )
     approach = approach_path(start, motion[0], limits)
     check_trajectory(np.concatenate([approach, motion]), limits, start_xyz=start)
@@ -156,16 +157,21 @@ def replay_motion(
             break
     force, state, action = [], [], []
     if stop is None:
-        for i, target in enumerate(motion):
-            obs = send(target)
-            action.append(target)
-            state.append(xyz(obs))
-            force.append([obs[k] for k in WRENCH_NAMES])
-            if on_frame is not None:
-                on_frame(i, target, obs)
-            stop = monitor.check(obs, i, "playback")
-            if stop is not None:
-                break
+        try:
+            for i, target in enumerate(motion):
+                obs = send(target)
+                action.append(target)
+                state.append(xyz(obs))
+                force.append([obs[k] for k in WRENCH_NAMES])
+                if on_frame is not None:
+                    on_frame(i, target, obs)
+                stop = monitor.check(obs, i, "playback")
+                if stop is not None:
+                    break
+        except KeyboardInterrupt:
+            # Ctrl-C in contact: release the sponge (hold, lift clear, as a force stop does), then stop
+            hold_and_lift(arm, limits)
+            raise
     if stop is not None:
         measured_all.extend(hold_and_lift(arm, limits))
     elif retreat:
@@ -323,6 +329,23 @@ def replay_policy(
 
 
 def default_limits(robot, **overrides) -> SafetyLimits:
-    """The table-derived defaults, using the robot's table height when it knows it."""
+    """The table-derived defaults, using the robot's table height when it knows it, inside the
+    robot's own workspace box when it has one."""
     th = getattr(robot, "table_height", None)
-    return SafetyLimits.for_table(th if isinstance(th, float | int) else None, **overrides)
+    return within_robot_box(SafetyLimits.for_table(th if isinstance(th, float | int) else None, **overrides), robot)
+
+
+def within_robot_box(limits: SafetyLimits, robot) -> SafetyLimits:
+    """`limits` with its box cut to the robot's own `workspace_box` (a real arm's driver box, which
+    refuses every target outside it), so the plan checked before moving is the one the driver takes."""
+    box = getattr(robot, "workspace_box", None)
+    if box is None:
+        return limits
+    lo = np.maximum(limits.box_min, box[0])
+    hi = np.minimum(limits.box_max, box[1])
+    if np.any(lo >= hi):
+        raise SafetyError(
+            f"the replay's workspace box {list(limits.box_min)} .. {list(limits.box_max)} m and the robot's own "
+            f"{list(box[0])} .. {list(box[1])} m do not overlap"
+        )
+    return dataclasses.replace(limits, box_min=tuple(lo.tolist()), box_max=tuple(hi.tolist()))

@@ -51,7 +51,6 @@ from hapticlog.errors import HapticlogError
 from hapticlog.limits import ABOVE_TABLE, BELOW_TABLE, HardLimits, SafetyLimits
 from hapticlog.robots.netft import NetFT, parse_address
 from hapticlog.robots.protocol import OBSERVATION_NAMES, ArmFeatures, NeedsNoCalibration
-from hapticlog.workspace import DEFAULT_TABLE_HEIGHT, check_table_height
 
 _POS = POSITION_NAMES
 _OBS = OBSERVATION_NAMES
@@ -62,6 +61,20 @@ FACE_DOWN = (1.0, 0.0, 0.0, 0.0)
 # Collision thresholds above the replay's force limit: hapticlog's monitor (hold, then lift clear) acts
 # first; the arm's reflex (a hard stop) only if the force overshoots between two 10 ms checks.
 REFLEX_MARGIN = 1.25
+# m, base-frame z of a table the FR3 can wipe face down: an arm on the table itself has it near 0,
+# one on a pedestal below 0 (its reach is 855 mm, Franka's FR3 datasheet)
+TABLE_RANGE = (-0.5, 0.7)
+# libfranka's documented ranges for Cartesian impedance (franka::Robot::setCartesianImpedance):
+# translation 10-3000 N/m, rotation 1-300 N m/rad
+MAX_STIFFNESS, MAX_ROTATIONAL_STIFFNESS = 3000.0, 300.0
+# FR3 joint torque limits, N m (Franka's FR3 robot and interface specifications): no collision
+# threshold above them
+JOINT_TORQUE_LIMITS = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
+# hapticlog's ceiling on the force reflex: the paper's demonstrations press tens of newtons, and a
+# sponge pressed past 100 N is a collision, not a wipe
+MAX_FORCE_LIMIT = 100.0
+FCI_COMMAND_PORT = 1337  # libfranka's TCP command port on the control box
+CONNECT_TIMEOUT = 3.0  # s, the reachability check before libfranka's own (which waits about a minute)
 SETTLED_JOINT_SPEED = 1e-3  # rad/s: the arm is at rest after the move home
 SETTLE_TIMEOUT = 3.0  # s
 GUIDING_DAMPING = 20.0  # N s/m, translational, while a person guides the arm (no stiffness)
@@ -76,7 +89,9 @@ class ArmFault(HapticlogError):
 class FrankaFR3Config(RobotConfig):
     host: str = "172.16.0.2"  # the arm's FCI address (Franka's default for the control box)
     execute: bool = False  # dry run unless true: connected and read, never moved
-    table_height: float = DEFAULT_TABLE_HEIGHT  # m, base-frame z of the table top
+    # m, base-frame z of the table top: required (no default a real table could silently disagree with);
+    # measure it by touching the table with the sponge face
+    table_height: float | None = None
     # the workspace box (m, base frame); None: the table footprint, 4 cm below to 30 cm above its top
     box_min: tuple[float, float, float] | None = None
     box_max: tuple[float, float, float] | None = None
@@ -105,7 +120,16 @@ class FrankaFR3Config(RobotConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        check_table_height(self.table_height)
+        if self.table_height is None:
+            raise ValueError(
+                "table_height is required for a real arm: the base-frame z of the table top in metres "
+                "(touch the table with the sponge face and read z)"
+            )
+        if not (math.isfinite(self.table_height) and TABLE_RANGE[0] <= self.table_height <= TABLE_RANGE[1]):
+            raise ValueError(
+                f"table_height must be within {TABLE_RANGE[0]} .. {TABLE_RANGE[1]} m of the arm's base "
+                f"(the FR3's face-down reach), got {self.table_height}"
+            )
         if self.realtime not in ("auto", "enforce", "ignore"):
             raise ValueError(f"realtime={self.realtime!r}: use auto, enforce or ignore")
         if self.realtime == "ignore" and not _is_loopback(self.host):
@@ -113,10 +137,16 @@ class FrankaFR3Config(RobotConfig):
                 f"realtime=ignore is only for a simulator on a loopback address; {self.host} is a real arm, "
                 "which libfranka must drive from a real-time kernel (docs/robots.md)"
             )
-        for name in ("tool_offset", "force_limit", "torque_limit", "stiffness", "rotational_stiffness"):
+        for name, ceiling in (
+            ("tool_offset", 0.3),
+            ("force_limit", MAX_FORCE_LIMIT),
+            ("torque_limit", max(JOINT_TORQUE_LIMITS)),
+            ("stiffness", MAX_STIFFNESS),
+            ("rotational_stiffness", MAX_ROTATIONAL_STIFFNESS),
+        ):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive finite number, got {value}")
+            if not (math.isfinite(value) and 0 < value <= ceiling):
+                raise ValueError(f"{name} must be a positive number at most {ceiling:g}, got {value}")
         if not (0 < self.max_relative_target <= 0.0025):
             raise ValueError(f"max_relative_target must be in (0, 0.0025] m per step, got {self.max_relative_target}")
         if not (0 < self.home_dynamics <= 1):
@@ -130,10 +160,17 @@ class FrankaFR3Config(RobotConfig):
         for name in ("ft_counts_per_force", "ft_counts_per_torque"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {getattr(self, name)}")
-        self.limits()  # the box: refused here, before anything connects
+        box = self.limits()  # the box: refused here, before anything connects
+        home = (self.home_x, self.home_y, self.table_height + self.home_clearance)
+        if not box.in_box(home):
+            raise ValueError(
+                f"the home position {[round(v, 4) for v in home]} m is outside the workspace box "
+                f"{_rounded(box.box_min)} .. {_rounded(box.box_max)} m; move home_x/home_y or the box"
+            )
 
     def limits(self) -> SafetyLimits:
         """The driver's own box (its default as hapticlog's replay box on this table)."""
+        assert self.table_height is not None  # required (__post_init__)
         table = SafetyLimits.for_table(self.table_height)
         lo = table.box_min if self.box_min is None else self.box_min
         hi = table.box_max if self.box_max is None else self.box_max
@@ -141,6 +178,10 @@ class FrankaFR3Config(RobotConfig):
             return dataclasses.replace(table, box_min=lo, box_max=hi)
         except HapticlogError as err:
             raise ValueError(str(err)) from None
+
+
+def _rounded(v) -> list[float]:
+    return [round(float(x), 4) for x in v]
 
 
 def _is_loopback(host: str) -> bool:
@@ -173,7 +214,7 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
             max_below_table=BELOW_TABLE,
             max_above_table=ABOVE_TABLE,
             max_start_jump=SafetyLimits.default("max_start_jump"),
-            source="franka_fr3: hapticlog's default speed and box limits, force at --robot.force_limit (the arm's reflex)",
+            source="franka_fr3: hapticlog's default speed and box limits; force at the robot option force_limit / 1.25 (the arm's reflex)",
         )
 
     # -- LeRobot's Robot interface ------------------------------------------------------------
@@ -184,12 +225,23 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
 
     @property
     def table_height(self) -> float:
+        assert self.config.table_height is not None  # required (FrankaFR3Config.__post_init__)
         return self.config.table_height
 
     @property
     def home_position(self) -> np.ndarray:
         c = self.config
-        return np.array([c.home_x, c.home_y, c.table_height + c.home_clearance])
+        return np.array([c.home_x, c.home_y, self.table_height + c.home_clearance])
+
+    @property
+    def workspace_box(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """The driver's own box (options box_min/box_max): replays plan inside it (player.default_limits)."""
+        return self._box.box_min, self._box.box_max
+
+    @property
+    def start_on_execute(self) -> np.ndarray | None:
+        """Where a replay starts when executing: connect() moves home first (the dry run plans from here)."""
+        return self.home_position
 
     def connect(self, calibrate: bool = True) -> None:
         if self._arm is not None:
@@ -203,22 +255,25 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         c = self.config
         enforce = c.realtime == "enforce" or (c.realtime == "auto" and not _is_loopback(c.host))
         realtime = franky.RealtimeConfig.Enforce if enforce else franky.RealtimeConfig.Ignore
+        _check_reachable(c.host)
         with self._faults("connecting"):
             arm = franky.Robot(c.host, realtime_config=realtime, relative_dynamics_factor=c.home_dynamics)
-            arm.recover_from_errors()
         self._arm = arm
         try:
             if c.ft_sensor is not None:
                 host, port = parse_address(c.ft_sensor)
                 self._ft = NetFT(host, port, c.ft_counts_per_force, c.ft_counts_per_torque)
                 self._ft.start()  # before anything moves: a sensor that does not answer stops us here
-            self._set_collision_thresholds(c.force_limit)
-            if c.execute:
-                self._move_home()
+            if c.execute:  # a dry run only reads: no error recovery, no thresholds, no motion
+                with self._faults("recovering from the arm's last error"):
+                    arm.recover_from_errors()
+                self._set_collision_thresholds(c.force_limit)
+                self.go_home()
             self.tare()
         except BaseException:
             self._arm = None
             self._stop_sensor()
+            del arm  # this frame outlives the call in the traceback: it must not hold the connection
             raise
 
     def disconnect(self) -> None:
@@ -228,23 +283,24 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         try:
             self._stop_tracker()
         finally:
-            self._arm = None
+            arm, self._arm = self._arm, None
             self._kinaesthetic = False
             self._stop_sensor()
+            _release(arm)
 
     def get_observation(self) -> dict[str, float]:
-        arm = self._connected()
+        self._connected()
         with self._faults("reading the arm"):
-            state = arm.state
-            pose = arm.current_pose.end_effector_pose
+            state = self._arm.state
+            pose = self._arm.current_pose.end_effector_pose
         wrench = self._wrench(state, pose.quaternion) - self._tare
-        if self._tracker is not None and not arm.is_in_control:
+        if self._tracker is not None and not self._arm.is_in_control:
             self._raise_fault()
         face = self._face(np.asarray(pose.translation, dtype=float), pose.quaternion)
         return dict(zip(_OBS, [*face.tolist(), *wrench.tolist()], strict=True))
 
     def send_action(self, action: dict[str, float]) -> dict[str, float]:
-        arm = self._connected()
+        self._connected()
         if self._kinaesthetic:
             raise HapticlogError("the arm is in kinaesthetic (guiding) mode and takes no commands")
         target = _xyz_of(action)
@@ -252,7 +308,7 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
             raise HapticlogError(
                 f"franka_fr3: target {np.round(target, 4).tolist()} m is outside the workspace box "
                 f"{np.round(self._box.box_min, 4).tolist()} .. {np.round(self._box.box_max, 4).tolist()} m "
-                "(--robot.box_min/box_max); nothing was sent"
+                "(robot options box_min/box_max); nothing was sent"
             )
         if not self.config.execute:
             raise HapticlogError(
@@ -264,11 +320,11 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         length = float(np.linalg.norm(step))
         if length > self.config.max_relative_target:
             target = previous + step * (self.config.max_relative_target / length)
-        self._ensure_tracker(arm)
+        self._ensure_tracker()
         import franky
 
         with self._faults("commanding the arm"):
-            if not arm.is_in_control:
+            if not self._arm.is_in_control:
                 self._raise_fault()
             velocity = (target - previous) / PERIOD
             self._tracker.set_target(self._ee_pose(target), franky.Twist(velocity, [0.0, 0.0, 0.0]))
@@ -279,12 +335,12 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
 
     def tare(self) -> None:
         """Zero the wrench where the arm is now (in free air, before an exploration)."""
-        arm = self._connected()
+        self._connected()
         samples = []
         for _ in range(10):
             with self._faults("reading the arm"):
-                state = arm.state
-                quaternion = arm.current_pose.end_effector_pose.quaternion
+                state = self._arm.state
+                quaternion = self._arm.current_pose.end_effector_pose.quaternion
             samples.append(self._wrench(state, quaternion))
             time.sleep(0.002)
         self._tare = np.mean(samples, axis=0)
@@ -295,10 +351,11 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         self._set_collision_thresholds(min(max_force * REFLEX_MARGIN, self.config.force_limit))
 
     def _set_collision_thresholds(self, force: float) -> None:
-        arm = self._connected()
+        self._connected()
         torque = self.config.torque_limit
+        joints = [min(torque, limit) for limit in JOINT_TORQUE_LIMITS]
         with self._faults("setting the collision thresholds"):
-            arm.set_collision_behavior([torque] * 7, [force, force, force, torque, torque, torque])
+            self._arm.set_collision_behavior(joints, [force, force, force, torque, torque, torque])
         self._reflex_force = force
 
     @property
@@ -313,13 +370,13 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         """Guiding mode: no translational stiffness (a person moves the sponge), the face held down."""
         if follower is not None:
             raise HapticlogError("franka_fr3 is a real arm: a person guides it, there is no simulated follower")
-        arm = self._connected()
+        self._connected()
         if not self.config.execute:
             raise HapticlogError(
                 "franka_fr3 is in dry run (execute=false): the guiding mode drives the arm's torques; pass "
                 "--robot.execute=true (hapticlog: --execute)"
             )
-        self._ensure_tracker(arm)
+        self._ensure_tracker()
         with self._faults("starting the guiding mode"):
             self._tracker.set_target(self._ee_pose(self._measured_face()))
             d = GUIDING_DAMPING
@@ -343,12 +400,13 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
 
     # -- internals ----------------------------------------------------------------------------
 
-    def _connected(self):
+    def _connected(self) -> None:
+        """Refuse when not connected. Methods use self._arm, never a local copy of it: a frame kept by an
+        exception's traceback would otherwise keep the connection open after disconnect() (_release)."""
         if self._arm is None:
             from lerobot.utils.errors import DeviceNotConnectedError
 
             raise DeviceNotConnectedError(f"{self} is not connected. Run `.connect()` first.")
-        return self._arm
 
     def _face(self, ee_translation: np.ndarray, quaternion) -> np.ndarray:
         # the end-effector frame's z axis in the base frame, times the offset to the sponge face
@@ -378,9 +436,20 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
     def _measured_face(self) -> np.ndarray:
         return np.array([self.get_observation()[k] for k in _POS])
 
-    def _move_home(self) -> None:
+    def go_home(self) -> None:
+        """The planned motion to the home pose (face down over the table), then wait until the arm is at
+        rest; before each exploration on a real arm (hapticlog.record.exploration), then tare."""
         import franky
 
+        self._connected()
+        if not self.config.execute:
+            raise HapticlogError(
+                "franka_fr3 is in dry run (execute=false): going home moves the arm; pass "
+                "--robot.execute=true (hapticlog: --execute)"
+            )
+        if self._kinaesthetic:
+            self.stop_kinaesthetic()
+        self._stop_tracker()  # the planned motion would preempt the streaming controller
         with self._faults("moving home"):
             self._arm.move(franky.CartesianMotion(self._ee_pose(self.home_position)))
             # The planned motion ends on its reference, not with the arm at rest: a controller started
@@ -391,8 +460,8 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
                 time.sleep(0.01)
         self._target = None
 
-    def _ensure_tracker(self, arm) -> None:
-        if self._tracker is not None and arm.is_in_control:
+    def _ensure_tracker(self) -> None:
+        if self._tracker is not None and self._arm.is_in_control:
             return
         if self._tracker is not None:
             self._raise_fault()
@@ -401,7 +470,7 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         c = self.config
         with self._faults("starting the impedance controller"):
             self._tracker = franky.CartesianImpedanceTracker(
-                arm, translational_stiffness=c.stiffness, rotational_stiffness=c.rotational_stiffness
+                self._arm, translational_stiffness=c.stiffness, rotational_stiffness=c.rotational_stiffness
             )
 
     def _stop_tracker(self) -> None:
@@ -444,11 +513,39 @@ class _FrankyFaults:
         if not isinstance(err, franky_errors):
             return False
         lost = isinstance(err, franky.NetworkException) or _is_connection_loss(str(err))
+        if self.doing == "connecting":
+            raise ArmFault(f"franka_fr3 at {self.host}: cannot connect: {_one_line(err)}") from None
         what = "lost the connection" if lost else "failed"
         hint = ""
         if isinstance(err, franky.RealtimeException) or "realtime" in str(err).lower():
             hint = " (libfranka needs a real-time kernel on a real arm: docs/robots.md)"
         raise ArmFault(f"franka_fr3 at {self.host}: {self.doing} {what}: {_one_line(err)}{hint}") from None
+
+
+def _release(arm) -> None:
+    """Close the connection now: libfranka closes it only when its Robot is destroyed, and a frame kept
+    by an exception's traceback (a refused command, say) can keep it alive until the cyclic garbage
+    collector runs. Until then the control box (and franky-sim) serves no other client."""
+    import gc
+    import sys
+
+    if sys.getrefcount(arm) > 2:  # this function's argument and getrefcount's own
+        del arm
+        gc.collect()
+
+
+def _check_reachable(host: str) -> None:
+    """A TCP connection to the control box's command port, within CONNECT_TIMEOUT: a wrong address
+    fails here in seconds, where libfranka would wait about a minute and blame the network."""
+    try:
+        with socket.create_connection((host, FCI_COMMAND_PORT), timeout=CONNECT_TIMEOUT):
+            pass
+    except OSError as err:
+        reason = "no answer" if isinstance(err, TimeoutError) else (err.strerror or str(err))
+        raise ArmFault(
+            f"franka_fr3: cannot reach {host}:{FCI_COMMAND_PORT} within {CONNECT_TIMEOUT:g} s ({reason}); "
+            "is host the control box's FCI address, the workstation on its network, FCI active in Desk?"
+        ) from None
 
 
 def _rotation(quaternion) -> np.ndarray:

@@ -82,6 +82,16 @@ class SimulatedRobot(KinaestheticRobot, Protocol):
 
 
 @runtime_checkable
+class HomingRobot(Protocol):
+    """A real arm that can go to its start pose above the sponge by itself and zero its wrench there:
+    called before each exploration (hapticlog.record.exploration), where a simulator resets instead."""
+
+    def go_home(self) -> None: ...
+
+    def tare(self) -> None: ...
+
+
+@runtime_checkable
 class ForceReflexRobot(Protocol):
     """Has a force reflex of its own (a real arm's collision thresholds): the player sets it from the
     replay's force limit before anything moves, so the arm's hard stop backs hapticlog's soft one."""
