@@ -113,13 +113,14 @@ def replay(
 
     from hapticlog.record.recorder import sigterm_as_interrupt
     from hapticlog.replay import player as rp
+    from hapticlog.replay.metrics import tracking_error
     from hapticlog.robots.factory import is_simulated, make_robot_from_spec
     from hapticlog.robots.options import parse_options
     from hapticlog.sponges import parse_one_sponge
 
     chosen = parse_one_sponge(sponge) if sponge is not None else None
 
-    arm = make_robot_from_spec(robot, parse_options(robot_option))
+    arm = make_robot_from_spec(robot, parse_options(robot_option), execute=execute and not dry_run)
     # Everything that can be refused without moving is refused before connecting: the limits (robot's
     # hard limits, its table height) and, for --dataset, the whole motion read from the file.
     th = table_height if table_height is not None else getattr(arm, "table_height", None)
@@ -133,6 +134,7 @@ def replay(
         max_normal_force=max_force,
         max_start_jump=max_start_jump,
     )
+    limits = rp.within_robot_box(limits, arm)  # a real arm's driver refuses targets outside its own box
     rp.check_limits(arm, limits)
     if dataset is not None:
         motion, chosen, _ = rp.dataset_motion(dataset, episode)
@@ -176,6 +178,11 @@ def replay(
     )
     if res.stop is not None:
         typer.echo(str(res.stop))
+    tracking = tracking_error(res.episode)
+    typer.echo(
+        f"tracking error (measured vs commanded, same frame): mean {tracking['mean_m'] * 1000:.2f} mm, "
+        f"p99 {tracking['p99_m'] * 1000:.2f} mm, max {tracking['max_m'] * 1000:.2f} mm"
+    )
     if res.jitter is not None:
         typer.echo(f"pacing: {res.jitter}")
     if metrics is not None and ref is not None:
@@ -192,6 +199,7 @@ def replay(
             if ref is not None and reference is not None
             else None,
             "completed": res.completed,
+            "tracking_error": tracking,
             "force_stop": res.stop.to_json() if res.stop is not None else None,
             "limits": limits.to_json(),
             "pacing": res.jitter.to_json() if res.jitter is not None else None,
@@ -229,7 +237,14 @@ def _dry_run(arm, rp, limits, policy, dataset, episode, ref, simulated: bool) ->
             )
         motion = rp.policy_motion(policy, ref[1].force[:EXPLORATION_FRAMES])
         what = f"policy {policy} (from the reference demo's exploration)"
-    start, approach = rp.plan_motion(arm, motion, limits)
+    home = getattr(arm, "start_on_execute", None)  # an arm that goes home before it plays
+    if home is not None:
+        here = np.array([arm.get_observation()[k] for k in "xyz"])
+        typer.echo(
+            f"dry run: with --execute the arm first goes home: from {np.round(here, 4).tolist()} to "
+            f"{np.round(home, 4).tolist()} m (a planned motion, face down), then plays from there"
+        )
+    start, approach = rp.plan_motion(arm, motion, limits, start=home)
     plan = np.concatenate([start[None], approach, motion])
     speed = np.linalg.norm(np.diff(plan, axis=0), axis=1) * 100
     acc = np.linalg.norm(np.diff(plan, n=2, axis=0), axis=1) * 1e4
