@@ -22,6 +22,13 @@ from hapticlog.errors import HapticlogError
 BIN = Path(sys.executable).parent
 
 
+def _sigint_default() -> None:
+    """In the child, before exec: Ctrl-C back to its default, so Python installs its handler even when
+    this test runs under a harness that started it with SIGINT ignored (a background job of a
+    non-interactive shell), which a child would otherwise inherit."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 class FrankySim:
     """A franky-sim server on its own loopback address, started and stopped by the test."""
 
@@ -356,6 +363,7 @@ def test_ctrl_c_in_a_replay_lifts_the_sponge_clear_and_says_so(sim, demos):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=_sigint_default,
     )
     time.sleep(12)  # into the wipe, the sponge on the table
     proc.send_signal(signal.SIGINT)

@@ -14,6 +14,13 @@ from hapticlog.study.runner import _collect
 HL = str(Path(sys.executable).with_name("hapticlog"))
 
 
+def _sigint_default() -> None:
+    """In the child, before exec: Ctrl-C back to its default, so Python installs its handler even when
+    this test runs under a harness that started it with SIGINT ignored (a background job of a
+    non-interactive shell), which a child would otherwise inherit."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _record(r: int, seconds: float) -> dict:
     return {"replicate": r, "cases": [{"failed": 0}], "timing_s": {"total": seconds}}
 
@@ -34,6 +41,7 @@ def test_ctrl_c_says_what_was_kept_and_how_to_continue(tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=_sigint_default,
     )
     assert proc.stdout is not None
     for line in proc.stdout:  # interrupt once the replicates are running
