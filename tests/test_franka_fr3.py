@@ -85,6 +85,11 @@ def _xyz(obs: dict) -> np.ndarray:
     return np.array([obs["x"], obs["y"], obs["z"]])
 
 
+def _replay_args(host: str) -> list[str]:
+    """`hapticlog replay` on the FR3 at `host`, on franky-sim's table height (before --dataset etc.)."""
+    return ["replay", "--robot", "franka_fr3", "--robot-option", f"host={host}", "--robot-option", "table_height=0.2"]
+
+
 def _hl(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     return subprocess.run([str(BIN / "hapticlog"), *args], capture_output=True, text=True, timeout=timeout)
 
@@ -155,15 +160,7 @@ def test_replay_of_a_recorded_wipe_prints_its_tracking_error_and_records_it(sim,
     from hapticlog.episode import WIPE_FRAMES
 
     out = tmp_path / "replays"
-    args = [
-        "replay",
-        "--robot",
-        "franka_fr3",
-        "--robot-option",
-        f"host={sim.host}",
-        "--robot-option",
-        "table_height=0.2",
-    ]
+    args = _replay_args(sim.host)
     args += ["--dataset", str(demos)]
     dry = _hl(*args, "--episode", "0")
     assert dry.returncode == 0, dry.stderr
@@ -235,15 +232,7 @@ def test_server_killed_mid_motion_gives_one_line_and_keeps_the_dataset(demos, tm
 
     server = FrankySim(tmp_path / "server.log").start()
     out = tmp_path / "replays"
-    args = [
-        "replay",
-        "--robot",
-        "franka_fr3",
-        "--robot-option",
-        f"host={server.host}",
-        "--robot-option",
-        "table_height=0.2",
-    ]
+    args = _replay_args(server.host)
     args += ["--dataset", str(demos), "--episode", "0", "--execute", "--record-root", str(out)]
     try:
         first = _hl(*args)
@@ -326,15 +315,7 @@ def test_the_dry_run_checks_the_drivers_own_box(sim, demos):
     arm.connect()
     before = _xyz(arm.get_observation())
     arm.disconnect()
-    args = [
-        "replay",
-        "--robot",
-        "franka_fr3",
-        "--robot-option",
-        f"host={sim.host}",
-        "--robot-option",
-        "table_height=0.2",
-    ]
+    args = _replay_args(sim.host)
     args += ["--robot-option", "box_min=[0.3,-0.4,0.2]", "--robot-option", "box_max=[0.9,0.4,0.5]"]
     args += ["--dataset", str(demos), "--episode", "0"]
     for extra in ([], ["--execute"]):
@@ -349,15 +330,7 @@ def test_the_dry_run_checks_the_drivers_own_box(sim, demos):
 
 
 def test_ctrl_c_in_a_replay_lifts_the_sponge_clear_and_says_so(sim, demos):
-    args = [
-        "replay",
-        "--robot",
-        "franka_fr3",
-        "--robot-option",
-        f"host={sim.host}",
-        "--robot-option",
-        "table_height=0.2",
-    ]
+    args = _replay_args(sim.host)
     proc = subprocess.Popen(
         [str(BIN / "hapticlog"), *args, "--dataset", str(demos), "--episode", "0", "--execute"],
         stdout=subprocess.PIPE,

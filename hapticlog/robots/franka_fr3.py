@@ -48,9 +48,9 @@ from lerobot.robots.robot import Robot
 
 from hapticlog.episode import POSITION_NAMES
 from hapticlog.errors import HapticlogError
-from hapticlog.limits import ABOVE_TABLE, BELOW_TABLE, HardLimits, SafetyLimits
+from hapticlog.limits import UNDECLARED_HARD_LIMITS, SafetyLimits
 from hapticlog.robots.netft import NetFT, parse_address
-from hapticlog.robots.protocol import OBSERVATION_NAMES, ArmFeatures, NeedsNoCalibration
+from hapticlog.robots.protocol import OBSERVATION_NAMES, ArmFeatures, NeedsNoCalibration, action_xyz
 
 _POS = POSITION_NAMES
 _OBS = OBSERVATION_NAMES
@@ -207,13 +207,9 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         self._kinaesthetic = False
         self._reflex_force = config.force_limit
         self._ft: NetFT | None = None
-        self.hard_limits = HardLimits(
-            max_speed=SafetyLimits.default("max_speed"),
-            max_acceleration=SafetyLimits.default("max_acceleration"),
+        self.hard_limits = dataclasses.replace(
+            UNDECLARED_HARD_LIMITS,
             max_force=config.force_limit / REFLEX_MARGIN,
-            max_below_table=BELOW_TABLE,
-            max_above_table=ABOVE_TABLE,
-            max_start_jump=SafetyLimits.default("max_start_jump"),
             source="franka_fr3: hapticlog's default speed and box limits; force at the robot option force_limit / 1.25 (the arm's reflex)",
         )
 
@@ -303,7 +299,7 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         self._connected()
         if self._kinaesthetic:
             raise HapticlogError("the arm is in kinaesthetic (guiding) mode and takes no commands")
-        target = _xyz_of(action)
+        target = action_xyz(action)
         if not self._box.in_box(target):
             raise HapticlogError(
                 f"franka_fr3: target {np.round(target, 4).tolist()} m is outside the workspace box "
@@ -549,15 +545,10 @@ def _check_reachable(host: str) -> None:
 
 
 def _rotation(quaternion) -> np.ndarray:
-    """The rotation matrix of a unit quaternion in franky's order (x, y, z, w)."""
-    x, y, z, w = (float(v) for v in quaternion)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    """The rotation matrix of a unit quaternion in franky's order (x, y, z, w: scipy's too)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_quat(np.asarray(quaternion, dtype=float)).as_matrix()
 
 
 def _is_connection_loss(reason: str) -> bool:
@@ -568,13 +559,3 @@ def _is_connection_loss(reason: str) -> bool:
 def _one_line(err: BaseException) -> str:
     text = " ".join(str(err).split()) or type(err).__name__
     return text[:300]
-
-
-def _xyz_of(action) -> np.ndarray:
-    try:
-        out = np.array([float(action[k]) for k in _POS])
-    except KeyError as err:
-        raise HapticlogError(f"action is missing {err.args[0]!r}; expected keys x, y, z") from None
-    if not np.all(np.isfinite(out)):
-        raise HapticlogError(f"action {out.tolist()} is not finite")
-    return out

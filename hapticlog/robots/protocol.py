@@ -10,9 +10,27 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, Protocol, runtime_checkable
 
-from hapticlog.episode import POSITION_NAMES, WRENCH_NAMES
+import numpy as np
+
+from hapticlog.episode import POSITION_NAMES, WRENCH_NAMES, xyz
+from hapticlog.errors import HapticlogError
 
 OBSERVATION_NAMES = (*POSITION_NAMES, *WRENCH_NAMES)
+
+
+def action_xyz(action: Any) -> np.ndarray:
+    """An arm's position action ({"x", "y", "z"}, or a 3-sequence) as a finite (3,) array, or one
+    HapticlogError naming the missing key or the non-finite value."""
+    if isinstance(action, dict):
+        try:
+            out = xyz(action)
+        except KeyError as err:
+            raise HapticlogError(f"action is missing {err.args[0]!r}; expected keys x, y, z") from None
+    else:
+        out = np.asarray(action, dtype=float).reshape(3)
+    if not np.isfinite(out).all():
+        raise HapticlogError(f"action {out.tolist()} is not finite")
+    return out
 
 
 class NeedsNoCalibration:

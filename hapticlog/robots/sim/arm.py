@@ -38,10 +38,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from hapticlog.episode import POSITION_NAMES, xyz
+from hapticlog.episode import POSITION_NAMES
 from hapticlog.errors import HapticlogError
 from hapticlog.limits import HardLimits
-from hapticlog.robots.protocol import OBSERVATION_NAMES, ArmFeatures, NeedsNoCalibration
+from hapticlog.robots.protocol import OBSERVATION_NAMES, ArmFeatures, NeedsNoCalibration, action_xyz
 from hapticlog.robots.sim.scene import DEFAULT_PHYSICS_HZ, DEFAULT_TABLE_HEIGHT, WipingScene
 from hapticlog.sponges import GRID, Sponge
 from hapticlog.workspace import check_table_height
@@ -176,7 +176,7 @@ class SimArm(ArmFeatures, NeedsNoCalibration):
     def get_observation(self) -> dict[str, float]:
         s = self._scene()
         if self._follower is not None:
-            target = _as_xyz(self._follower(self._felt()))
+            target = action_xyz(self._follower(self._felt()))
             self.last_kinaesthetic_target = target
             s.step(target)
         return self._measure()
@@ -185,7 +185,7 @@ class SimArm(ArmFeatures, NeedsNoCalibration):
         s = self._scene()
         if self._follower is not None:
             raise HapticlogError("the arm is in kinaesthetic (gravity-compensation) mode and takes no commands")
-        target = _as_xyz(action)
+        target = action_xyz(action)
         s.step(target)
         return dict(zip(_POS, target.tolist(), strict=True))
 
@@ -215,16 +215,3 @@ class SimArm(ArmFeatures, NeedsNoCalibration):
     @property
     def kinaesthetic(self) -> bool:
         return self._follower is not None
-
-
-def _as_xyz(action: Any) -> np.ndarray:
-    if isinstance(action, dict):
-        try:
-            out = xyz(action)
-        except KeyError as err:
-            raise HapticlogError(f"action is missing {err.args[0]!r}; expected keys x, y, z") from None
-    else:
-        out = np.asarray(action, dtype=float).reshape(3)
-    if not np.isfinite(out).all():
-        raise HapticlogError(f"action {out.tolist()} is not finite")
-    return out
