@@ -15,3 +15,11 @@ def robot():
     r.connect()
     yield r
     r.disconnect()
+
+
+def pytest_collection_modifyitems(items):
+    """Modules with slow or Ray tests first (stable: each module keeps its order): `./hl test` hands
+    whole modules to two xdist workers in this order, so the long ones start early and the two
+    workers finish together instead of one waiting on a long module collected last."""
+    heavy = {item.module for item in items if item.get_closest_marker("slow") or item.get_closest_marker("ray")}
+    items.sort(key=lambda item: item.module not in heavy)
