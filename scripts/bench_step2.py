@@ -1,15 +1,17 @@
-"""What one step-2 epoch of the primary cell costs, against the floor that memory traffic sets: why
-`hapticlog experiment`'s primary cell cannot meet issue 13's 45-minute target on 2 cores without
+"""What step 2 of the primary cell costs per replicate, and how much of it the optimiser alone costs:
+why `hapticlog experiment`'s primary cell cannot meet issue 13's 45-minute target on 2 cores without
 changing the pre-registered protocol (10 000 epochs, 40 decoders per replicate, 20 replicates).
 
-    .venv/bin/python scripts/bench_step2.py [EPOCHS] [--models K]
+    .venv/bin/python scripts/bench_step2.py [EPOCHS]
 
-Trains K template decoders (the primary cell's width) on random data in the study's batched loop
-(hapticlog.study.lab_study._train, one thread, as each study worker runs), reports CPU milliseconds
-per epoch and per model, and the bytes one epoch must move per model at the least (the decoder's
-parameters read in the forward pass, their gradients written, and Adam's read-modify-write of
-parameter, gradient and both moments: 4 B each), with the memory bandwidth that rate implies. CPU time
-(time.process_time) is used: the machine is shared, so wall time would count the neighbours.
+Trains the replicate's step-2 models on random data of the study's shapes, stacked as the study
+stacks them (hapticlog.study.lab_study.generate_all: the 32 frozen-encoder decoders of the 4 splits in
+one batched loop, the 8 joint baselines in another; 6 or 8 demonstrations each; one thread, as each
+study worker runs), and reports CPU seconds per replicate at 10 000 epochs. Beside it, torch's fused
+Adam step alone on the same parameters: the part no rewrite of the forward and backward passes can
+remove (its cost per parameter does not fall with fewer parameters, so it is the kernel's arithmetic,
+not memory traffic). CPU time (time.process_time): the machine is shared, wall time would count the
+neighbours.
 """
 
 from __future__ import annotations
@@ -20,6 +22,22 @@ import time
 
 import numpy as np
 
+REPLICATES, CORES, TARGET_MIN = 20, 2, 45
+
+
+def _adam_seconds(n_params: int, steps: int) -> float:
+    import torch
+
+    p = torch.zeros(n_params, requires_grad=True)
+    p.grad = torch.randn(n_params)
+    opt = torch.optim.Adam([p], lr=1e-3, fused=True)
+    for _ in range(5):
+        opt.step()
+    t = time.process_time()
+    for _ in range(steps):
+        opt.step()
+    return (time.process_time() - t) / steps
+
 
 def main() -> None:
     import torch
@@ -28,39 +46,42 @@ def main() -> None:
     from hapticlog.study.cells import PRIMARY
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("epochs", nargs="?", type=int, default=300)
-    parser.add_argument("--models", type=int, default=8)
+    parser.add_argument("epochs", nargs="?", type=int, default=200)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    cell = dataclasses.replace(PRIMARY, lfd_epochs=args.epochs)
-    config = lab_study.policy_config(cell)
+    config = dataclasses.replace(lab_study.policy_config(PRIMARY), lfd_epochs=args.epochs)
     rng = np.random.default_rng(0)
     L = config.latent_dim
-    jobs = [
-        {"x": rng.random((8, 2 * L), dtype=np.float32), "y": rng.random((8, 6000), dtype=np.float32), "seed": i}
-        for i in range(args.models)
-    ]
-    lab_study._train(dataclasses.replace(config, lfd_epochs=5), jobs[:1], False)  # warm-up
-    t = time.process_time()
-    policies, _ = lab_study._train(config, jobs, False)
-    cpu = time.process_time() - t
-    params = sum(p.numel() for p in policies[0].motion_decoder.parameters())
-    per_model_ms = cpu / args.epochs / args.models * 1000
-    floor_bytes = params * 4 * (1 + 1 + 7)  # forward read, gradient write, Adam: read p g m v, write p m v
+    scale = PRIMARY.lfd_epochs / args.epochs
+    total, adam_total = 0.0, 0.0
+    print(f"primary cell, step 2 per replicate ({PRIMARY.lfd_epochs} epochs, measured over {args.epochs}):")
+    for joint, k in ((False, 32), (True, 8)):
+        width = config.exploration_dim if joint else 2 * L
+        jobs = [
+            {
+                "x": rng.random((6 + 2 * (i % 2), width), dtype=np.float32),
+                "y": rng.random((6 + 2 * (i % 2), config.motion_dim), dtype=np.float32),
+                "seed": i,
+            }
+            for i in range(k)
+        ]
+        lab_study._train(dataclasses.replace(config, lfd_epochs=5), jobs[:1], joint)  # warm-up
+        t = time.process_time()
+        policies, _ = lab_study._train(config, jobs, joint)
+        seconds = (time.process_time() - t) * scale
+        parts = ("motion_decoder", "encoder") if joint else ("motion_decoder",)
+        n = k * sum(p.numel() for part in parts for p in getattr(policies[0], part).parameters())
+        adam = _adam_seconds(n, 100) * PRIMARY.lfd_epochs
+        total, adam_total = total + seconds, adam_total + adam
+        kind = "joint baselines (encoder and decoder)" if joint else "frozen-encoder decoders"
+        print(
+            f"  {k} {kind}, {n // k} trained parameters each: {seconds:.0f} CPU-s, of which fused Adam alone {adam:.0f} s"
+        )
+    wall = REPLICATES * total / CORES / 60
+    print(f"  in all {total:.0f} CPU-s (fused Adam alone {adam_total:.0f} s)")
     print(
-        f"{args.models} template decoders (hidden {config.hidden_dim}, {params} parameters each), {args.epochs} epochs"
-    )
-    print(f"CPU per epoch: {cpu / args.epochs * 1000:.2f} ms, per model {per_model_ms:.3f} ms")
-    print(
-        f"least memory traffic per model and epoch: {floor_bytes / 1e6:.1f} MB -> {floor_bytes / per_model_ms / 1e6:.1f} GB/s achieved"
-    )
-    decoders, epochs = 40, PRIMARY.lfd_epochs  # per replicate (plan_text: "40 step-2 trainings")
-    step2 = decoders * epochs * per_model_ms / 1000
-    print(
-        f"primary cell, step 2 alone: {decoders} decoders x {epochs} epochs = {step2:.0f} CPU-s per replicate at this rate;"
-    )
-    print(
-        f"  20 replicates on 2 cores: {20 * step2 / 2 / 60:.0f} min for step 2 alone (issue 13's target: 45 min in all)"
+        f"{REPLICATES} replicates on {CORES} cores: step 2 alone {wall:.0f} min, its optimiser alone "
+        f"{REPLICATES * adam_total / CORES / 60:.0f} min (issue 13's target: {TARGET_MIN} min for everything)"
     )
 
 
