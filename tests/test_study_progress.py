@@ -34,6 +34,24 @@ def test_time_left_counts_the_parallel_workers(tmp_path):
     assert (tmp_path / "replicates" / "r09.json").is_file()  # each replicate saved as it arrives
 
 
+def test_a_resumed_plan_estimates_from_the_finished_replicates_own_times(tmp_path):
+    import json
+
+    out = tmp_path / "run"
+    fresh = subprocess.run([HL, "experiment", "--plan", "--out", str(out)], capture_output=True, text=True, timeout=60)
+    assert fresh.returncode == 0, fresh.stderr
+    assert "from unit costs of a 2-core machine" in fresh.stdout, fresh.stdout
+    (out / "replicates").mkdir(parents=True)
+    for r, seconds in ((0, 500.0), (1, 700.0)):  # 600 s each on average
+        (out / "replicates" / f"r{r:02d}.json").write_text(json.dumps(_record(r, seconds)))
+    res = subprocess.run([HL, "experiment", "--plan", "--out", str(out)], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    # 18 left x 600 s / 2 workers = 1 h 30 min, the sim pool (5000 episodes, none recorded) on top
+    assert "2 already done, 18 to run" in res.stdout, res.stdout
+    assert "10 min 00 s per replicate per worker, from the 2 finished replicates' own times" in res.stdout, res.stdout
+    assert "estimated time: 1 h 3" in res.stdout, res.stdout
+
+
 def test_ctrl_c_says_what_was_kept_and_how_to_continue(tmp_path):
     out = tmp_path / "smoke"
     proc = subprocess.Popen(

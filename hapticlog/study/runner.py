@@ -19,12 +19,14 @@ from hapticlog.errors import HapticlogError
 from hapticlog.study.cells import Cell
 from hapticlog.study.config import split_sponges
 
-# Unit costs per process on the 2-core machine this was written on, both cores busy (seconds),
-# from the stage times `run_replicate` reports (replicates/rNN.json "timing_s"); they only scale
-# the printed estimate.
+# Unit costs per process on the 2-core machine this was written on, both cores busy with the study
+# and nothing else (seconds): step 2 from scripts/bench_step2.py (317 CPU-s per template replicate)
+# and the linear cell's replicates, the rest from the stage times `run_replicate` reports
+# (replicates/rNN.json "timing_s"). They only scale the estimate of a fresh run: a run that already
+# has finished replicates estimates from their measured times instead (`estimate_seconds`).
 SECONDS_PER_LAB_FRAME = 2.5e-4
 SECONDS_PER_POOL_EPISODE = 0.07
-SECONDS_PER_STEP2_MODEL_EPOCH = {"template": 2.0e-3, "linear": 1.4e-3}
+SECONDS_PER_STEP2_MODEL_EPOCH = {"template": 0.8e-3, "linear": 0.42e-3}
 SECONDS_PER_STEP1_SAMPLE_EPOCH = {"template": 1.5e-4, "linear": 0.6e-4}
 
 
@@ -42,23 +44,34 @@ def counts(cell: Cell) -> dict[str, int]:
     }
 
 
-def estimate_seconds(cell: Cell, replicates: int, workers: int, pool_missing: int) -> dict[str, float]:
-    c = counts(cell)
-    lab_frames = c["lab_explorations"] * 500 + (c["demonstrations"] + c["playbacks"]) * 2100
-    step2 = c["decoder_trainings"] * cell.lfd_epochs * SECONDS_PER_STEP2_MODEL_EPOCH[cell.architecture]
-    step1 = (
-        sum(m * cell.pretrain_epochs_for(m) for m in cell.m_values) * SECONDS_PER_STEP1_SAMPLE_EPOCH[cell.architecture]
-    )
-    per = lab_frames * SECONDS_PER_LAB_FRAME + step2 + step1
+def estimate_seconds(
+    cell: Cell, replicates: int, workers: int, pool_missing: int, measured: list[float] | None = None
+) -> dict[str, float]:
+    """The time a run needs: per replicate, the mean of `measured` (finished replicates' own totals,
+    on this machine) when there are any, else the unit costs above."""
+    if measured:
+        per = sum(measured) / len(measured)
+    else:
+        c = counts(cell)
+        lab_frames = c["lab_explorations"] * 500 + (c["demonstrations"] + c["playbacks"]) * 2100
+        step2 = c["decoder_trainings"] * cell.lfd_epochs * SECONDS_PER_STEP2_MODEL_EPOCH[cell.architecture]
+        step1 = (
+            sum(m * cell.pretrain_epochs_for(m) for m in cell.m_values)
+            * SECONDS_PER_STEP1_SAMPLE_EPOCH[cell.architecture]
+        )
+        per = lab_frames * SECONDS_PER_LAB_FRAME + step2 + step1
     parallel = max(1, min(workers, replicates))
     pool = pool_missing * SECONDS_PER_POOL_EPISODE / max(1, workers)
     return {"pool": pool, "per_replicate": per, "total": pool + per * replicates / parallel}
 
 
-def plan_text(cell: Cell, todo: list[int], done: int, workers: int, pool_missing: int) -> str:
+def plan_text(
+    cell: Cell, todo: list[int], done: int, workers: int, pool_missing: int, measured: list[float] | None = None
+) -> str:
     step1 = f"{cell.pretrain_epochs} epochs" if cell.equal_steps is None else f"{cell.equal_steps} optimiser steps"
     c = counts(cell)
-    est = estimate_seconds(cell, len(todo), workers, pool_missing)
+    est = estimate_seconds(cell, len(todo), workers, pool_missing, measured)
+    basis = f"the {len(measured)} finished replicates' own times" if measured else "unit costs of a 2-core machine"
     lines = [
         f"[experiment] configuration {cell.name!r}: sensor {cell.sensor}, contact variability "
         f"{'on' if cell.contact_variability else 'off'}, demonstrator variability "
@@ -69,7 +82,7 @@ def plan_text(cell: Cell, todo: list[int], done: int, workers: int, pool_missing
         f"{c['decoder_trainings']} step-2 trainings x {cell.lfd_epochs} epochs, 12 lab demonstrations, "
         f"{cell.probe_explorations} probe explorations, {c['playbacks']} lab playbacks",
         f"[experiment] estimated time: {_hms(est['total'])} (pool {_hms(est['pool'])}, "
-        f"{_hms(est['per_replicate'])} per replicate per worker)",
+        f"{_hms(est['per_replicate'])} per replicate per worker, from {basis})",
     ]
     return "\n".join(lines)
 
@@ -121,7 +134,7 @@ def run_cell(
     pool_root = out / "data" / "pool"
     have = HapticDataset.open(pool_root, "exploration").num_episodes if (pool_root / HAPTICLOG_META).exists() else 0
     say(
-        plan_text(cell, todo, len(done), workers, max(0, cell.pool_size - have))
+        plan_text(cell, todo, len(done), workers, max(0, cell.pool_size - have), _measured(done))
         + (f"\n[experiment] on the Ray cluster at {ray}" if ray else "")
     )
     if plan_only:
@@ -146,6 +159,11 @@ def run_cell(
                 _collect(mp_pool.imap_unordered(_replicate_task, tasks), out, done, todo, say, t0, parallel)
     records = [done[r] for r in sorted(done)]
     return report_cell(cell, out, records, seconds=time.perf_counter() - t0)
+
+
+def _measured(done: dict) -> list[float]:
+    """The finished replicates' own durations (replicates/rNN.json), for the estimate."""
+    return [rec["timing_s"]["total"] for rec in done.values() if rec.get("timing_s", {}).get("total")]
 
 
 def _collect(results, out: Path, done: dict, todo: list[int], say, t0: float, parallel: int | None = 1) -> None:
