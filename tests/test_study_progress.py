@@ -3,11 +3,14 @@ replicates side by side, and Ctrl-C says what was kept and how to continue."""
 
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+import pytest
 
 from hapticlog.study.runner import _collect
 
@@ -48,7 +51,7 @@ def test_a_resumed_plan_estimates_from_the_finished_replicates_own_times(tmp_pat
     assert res.returncode == 0, res.stderr
     # 18 left x 600 s / 2 workers = 1 h 30 min, the sim pool (5000 episodes, none recorded) on top
     assert "2 already done, 18 to run" in res.stdout, res.stdout
-    assert "10 min 00 s per replicate per worker, from the 2 finished replicates' own times" in res.stdout, res.stdout
+    assert "10 min 00 s per replicate per worker, from 2 finished replicates' own times" in res.stdout, res.stdout
     assert "estimated time: 1 h 3" in res.stdout, res.stdout
 
 
@@ -71,3 +74,78 @@ def test_ctrl_c_says_what_was_kept_and_how_to_continue(tmp_path):
     assert proc.returncode == 130, stderr
     assert f"[experiment] interrupted: 0 finished replicates are kept in {out}; run the same command" in stderr
     assert stderr.strip().endswith("hapticlog: interrupted")
+
+
+DAMAGED = {
+    "a list, not a record": ([1, 2], "it holds a list"),
+    "timing is a string": ({"replicate": 0, "cases": [], "timing_s": "fast"}, "timing_s.total is None"),
+    "total is a string": ({"replicate": 0, "cases": [], "timing_s": {"total": "36 s"}}, "timing_s.total is '36 s'"),
+    "total is negative": ({"replicate": 0, "cases": [], "timing_s": {"total": -500.0}}, "timing_s.total is -500.0"),
+    "no timing": ({"replicate": 0, "cases": []}, "timing_s.total is None"),
+    "another replicate's number": (_record(3, 10.0), "its replicate number is 3, not 0"),
+}
+
+
+@pytest.mark.parametrize("case", DAMAGED)
+def test_a_damaged_replicate_file_is_one_line_and_nothing_is_touched(tmp_path, case):
+    import json
+
+    from hapticlog.errors import HapticlogError
+    from hapticlog.study.cells import get_cell
+    from hapticlog.study.runner import run_cell
+
+    record, says = DAMAGED[case]
+    path = tmp_path / "replicates" / "r00.json"
+    path.parent.mkdir()
+    path.write_text(json.dumps(record))
+    before = path.read_bytes()
+    with pytest.raises(HapticlogError, match=rf"r00.json is damaged; delete it and run again .*\({re.escape(says)}"):
+        run_cell(get_cell("smoke"), tmp_path, workers=2, say=lambda _: None, plan_only=True)
+    assert path.read_bytes() == before
+
+
+def test_a_damaged_cell_file_is_one_line(tmp_path):
+    from hapticlog.errors import HapticlogError
+    from hapticlog.study.cells import get_cell
+    from hapticlog.study.runner import run_cell
+
+    (tmp_path / "cell.json").write_text('{"name": "smo')
+    with pytest.raises(HapticlogError, match=r"cell.json is damaged; restore it or choose another --out"):
+        run_cell(get_cell("smoke"), tmp_path, workers=2, say=lambda _: None, plan_only=True)
+
+
+def test_the_estimate_uses_replicates_measured_side_by_side_as_this_run_will_be():
+    from hapticlog.study.runner import measured_seconds
+
+    def rec(seconds, side_by_side=None):
+        timing = {"total": seconds} | ({} if side_by_side is None else {"side_by_side": side_by_side})
+        return {"timing_s": timing}
+
+    done = {0: rec(36.0, 2), 1: rec(35.0, 2), 2: rec(17.0, 1), 3: rec(40.0)}  # 3: kept before the count
+    assert measured_seconds(done, workers=2, todo=5) == [36.0, 35.0, 40.0]
+    assert measured_seconds(done, workers=1, todo=5) == [17.0]
+    assert measured_seconds(done, workers=2, todo=1) == [17.0]  # one left: it runs alone
+
+
+def test_the_grid_estimate_counts_only_what_is_left(tmp_path):
+    import json
+
+    def grid_total() -> str:
+        res = subprocess.run(
+            [HL, "experiment", "--config", "grid", "--plan", "--out", str(tmp_path)],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert res.returncode == 0, res.stderr
+        return res.stdout.splitlines()[0]
+
+    before = grid_total()
+    rep = tmp_path / "primary" / "replicates"  # the grid's lab-grade, variability-on cell is the primary cell
+    rep.mkdir(parents=True)
+    for r in range(20):
+        (rep / f"r{r:02d}.json").write_text(json.dumps(_record(r, 600.0)))
+    after = grid_total()
+    assert before != after and "for what is left" in after, (before, after)
+    hours = [int(line.split("estimated ")[1].split(" h")[0]) for line in (before, after)]
+    assert hours[1] < hours[0], (before, after)

@@ -111,13 +111,20 @@ def experiment(
 
     names = list(GRID_CELLS) if config == "grid" else [config]
     cells = [get_cell(n) for n in names]
-    if config == "grid":
-        from hapticlog.study.runner import _hms, estimate_seconds
 
-        total = sum(estimate_seconds(c, replicates or c.replicates, workers, c.pool_size)["total"] for c in cells)
-        typer.echo(f"[experiment] the sensitivity grid: {len(cells)} cells, estimated {_hms(total)} here in all")
+    def where_of(cell) -> Path:
+        return (out or Path("runs")) / cell.name if config == "grid" or out is None else out
+
+    if config == "grid":
+        from hapticlog.study.runner import _hms, estimate_left
+
+        total = sum(estimate_left(c, where_of(c), workers, replicates) for c in cells)
+        typer.echo(
+            f"[experiment] the sensitivity grid: {len(cells)} cells, estimated {_hms(total)} here for what is "
+            "left (replicates already in a cell's folder are kept)"
+        )
     for cell in cells:
-        where = (out or Path("runs")) / cell.name if config == "grid" or out is None else out
+        where = where_of(cell)
         try:
             results = run_cell(
                 cell, where, workers=workers, say=typer.echo, replicates=replicates, plan_only=plan, ray=ray or None

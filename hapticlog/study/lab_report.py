@@ -32,7 +32,8 @@ def tables_md(results: dict) -> str:
     models = _models(results)
     s = results["summary"]
     R, planned = results["replicates"], results["cell"]["replicates"]
-    lines = [f"# Results of configuration `{results['cell']['name']}` ({R} of {planned} replicates)", ""]
+    counted = f"{R} of {planned} replicates" if R <= planned else f"{R} replicates; the design asks for {planned}"
+    lines = [f"# Results of configuration `{results['cell']['name']}` ({counted})", ""]
     if planned > R:
         lines += [
             f"**Provisional**: {R} of the {planned} replicates the design asks for (pre-registration, Amendment 1).",

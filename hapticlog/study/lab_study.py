@@ -534,11 +534,32 @@ def load_replicates(out: Path, replicates: int) -> dict[int, dict]:
     for r in range(replicates):
         path = rep / f"r{r:02d}.json"
         if path.is_file():
+            damaged = f"{path} is damaged; delete it and run again to redo that replicate"
             try:
-                found[r] = json.loads(path.read_text())
+                rec = json.loads(path.read_text())
             except json.JSONDecodeError:
-                raise HapticlogError(f"{path} is damaged; delete it and run again to redo that replicate") from None
+                raise HapticlogError(damaged) from None
+            problem = _replicate_problem(rec, r)
+            if problem:
+                raise HapticlogError(f"{damaged} ({problem})")
+            found[r] = rec
     return found
+
+
+def _replicate_problem(rec, r: int) -> str | None:
+    """What makes a replicate file's record unusable, or None: the parts the driver's progress,
+    estimate and report read before the analysis (which checks the values themselves)."""
+    if not isinstance(rec, dict):
+        return f"it holds a {type(rec).__name__}, not a replicate's record"
+    if rec.get("replicate") != r:
+        return f"its replicate number is {rec.get('replicate')!r}, not {r}"
+    if not isinstance(rec.get("cases"), list):
+        return "it has no list of cases"
+    timing = rec.get("timing_s")
+    total = timing.get("total") if isinstance(timing, dict) else None
+    if isinstance(total, bool) or not isinstance(total, int | float) or not math.isfinite(total) or total <= 0:
+        return f"timing_s.total is {total!r}, not a positive number of seconds"
+    return None
 
 
 def ensure_pool(cell: Cell, out: Path, workers: int, ray: str | None = None) -> np.ndarray:

@@ -19,14 +19,16 @@ from hapticlog.errors import HapticlogError
 from hapticlog.study.cells import Cell
 from hapticlog.study.config import split_sponges
 
-# Unit costs per process on the 2-core machine this was written on, both cores busy with the study
-# and nothing else (seconds): step 2 from scripts/bench_step2.py (317 CPU-s per template replicate)
-# and the linear cell's replicates, the rest from the stage times `run_replicate` reports
-# (replicates/rNN.json "timing_s"). They only scale the estimate of a fresh run: a run that already
-# has finished replicates estimates from their measured times instead (`estimate_seconds`).
+# Unit costs per process on the 2-core machine this was written on, two replicates side by side and
+# nothing else running (seconds), from the stage times `run_replicate` reports (replicates/rNN.json
+# "timing_s"): step 2 of equal_steps replicates 4-5 (483-535 s per template replicate; alone, one
+# process does it in 317 CPU-s: scripts/bench_step2.py) and of the linear cell (167-174 s). The lab
+# frames count every playback as played (the linear cell, which plays most); refused playbacks cost
+# nothing, so the primary cell runs below its estimate. They only scale the estimate of a fresh run:
+# a run with finished replicates estimates from their measured times instead (`estimate_seconds`).
 SECONDS_PER_LAB_FRAME = 2.5e-4
 SECONDS_PER_POOL_EPISODE = 0.07
-SECONDS_PER_STEP2_MODEL_EPOCH = {"template": 0.8e-3, "linear": 0.42e-3}
+SECONDS_PER_STEP2_MODEL_EPOCH = {"template": 1.25e-3, "linear": 0.43e-3}
 SECONDS_PER_STEP1_SAMPLE_EPOCH = {"template": 1.5e-4, "linear": 0.6e-4}
 
 
@@ -71,12 +73,14 @@ def plan_text(
     step1 = f"{cell.pretrain_epochs} epochs" if cell.equal_steps is None else f"{cell.equal_steps} optimiser steps"
     c = counts(cell)
     est = estimate_seconds(cell, len(todo), workers, pool_missing, measured)
-    basis = f"the {len(measured)} finished replicates' own times" if measured else "unit costs of a 2-core machine"
+    n = len(measured or [])
+    basis = f"{n} finished replicate{'s' if n > 1 else ''}' own times" if n else "unit costs of a 2-core machine"
     lines = [
         f"[experiment] configuration {cell.name!r}: sensor {cell.sensor}, contact variability "
         f"{'on' if cell.contact_variability else 'off'}, demonstrator variability "
         f"{'on' if cell.demonstrator_variability else 'off'}, architecture {cell.architecture} (hidden {cell.hidden_dim})",
-        f"[experiment] {done + len(todo)} replicates ({done} already done, {len(todo)} to run, {workers} at a time); "
+        f"[experiment] {done + len(todo)} replicates ({done} already done, {len(todo)} to run"
+        f"{f', {min(workers, len(todo))} at a time' if todo else ''}); "
         f"each: step 1 on M in {list(cell.m_values)} of a {cell.pool_size}-exploration sim pool "
         f"({step1}), "
         f"{c['decoder_trainings']} step-2 trainings x {cell.lfd_epochs} epochs, 12 lab demonstrations, "
@@ -107,6 +111,26 @@ def _replicate_task(task: tuple[Cell, int, dict[int, np.ndarray]]) -> dict:
     return run_replicate(cell, r, subsets, keep_profiles=(r == 0), say=lambda m: print(m, flush=True))
 
 
+def on_disk(cell: Cell, out: Path, replicates: int | None) -> tuple[dict, list[int], int]:
+    """What `out` holds of the cell: its finished replicates (checked), the replicate numbers still to
+    run, and how many sim-pool explorations are still to record."""
+    from hapticlog.dataset.files import HAPTICLOG_META
+    from hapticlog.dataset.reader import HapticDataset
+    from hapticlog.study.lab_study import load_replicates
+
+    n_rep = cell.replicates if replicates is None else replicates
+    done = load_replicates(out, n_rep)
+    pool_root = out / "data" / "pool"
+    have = HapticDataset.open(pool_root, "exploration").num_episodes if (pool_root / HAPTICLOG_META).exists() else 0
+    return done, [r for r in range(n_rep) if r not in done], max(0, cell.pool_size - have)
+
+
+def estimate_left(cell: Cell, out: Path, workers: int, replicates: int | None) -> float:
+    """Seconds the cell still needs in `out` (what plan_text prints)."""
+    done, todo, pool_missing = on_disk(cell, out, replicates)
+    return estimate_seconds(cell, len(todo), workers, pool_missing, measured_seconds(done, workers, len(todo)))["total"]
+
+
 def run_cell(
     cell: Cell,
     out: Path,
@@ -122,19 +146,13 @@ def run_cell(
     With `ray` (a cluster address), each replicate is a Ray task (hapticlog.scale.ray_map); the
     driver records the pool, sends each replicate its explorations and saves what comes back, in
     replicate order, so the result is the one a local run gives."""
-    from hapticlog.dataset.files import HAPTICLOG_META
-    from hapticlog.dataset.reader import HapticDataset
-    from hapticlog.study.lab_study import draw_subsets, ensure_pool, load_replicates
+    from hapticlog.study.lab_study import draw_subsets, ensure_pool
 
     out = Path(out)
     _check_out(cell, out, ray)
-    n_rep = cell.replicates if replicates is None else replicates
-    done = load_replicates(out, n_rep)
-    todo = [r for r in range(n_rep) if r not in done]
-    pool_root = out / "data" / "pool"
-    have = HapticDataset.open(pool_root, "exploration").num_episodes if (pool_root / HAPTICLOG_META).exists() else 0
+    done, todo, pool_missing = on_disk(cell, out, replicates)
     say(
-        plan_text(cell, todo, len(done), workers, max(0, cell.pool_size - have), _measured(done))
+        plan_text(cell, todo, len(done), workers, pool_missing, measured_seconds(done, workers, len(todo)))
         + (f"\n[experiment] on the Ray cluster at {ray}" if ray else "")
     )
     if plan_only:
@@ -161,9 +179,13 @@ def run_cell(
     return report_cell(cell, out, records, seconds=time.perf_counter() - t0)
 
 
-def _measured(done: dict) -> list[float]:
-    """The finished replicates' own durations (replicates/rNN.json), for the estimate."""
-    return [rec["timing_s"]["total"] for rec in done.values() if rec.get("timing_s", {}).get("total")]
+def measured_seconds(done: dict, workers: int, todo: int) -> list[float]:
+    """The finished replicates' own durations (replicates/rNN.json, checked by load_replicates), for
+    the estimate: only those measured with as many replicates side by side as this run will have (a
+    replicate alone runs faster than two together); records without the count (before it was kept)
+    count as measured two at a time, as those runs were."""
+    parallel = max(1, min(workers, todo))
+    return [rec["timing_s"]["total"] for rec in done.values() if rec["timing_s"].get("side_by_side", 2) == parallel]
 
 
 def _collect(results, out: Path, done: dict, todo: list[int], say, t0: float, parallel: int | None = 1) -> None:
@@ -173,6 +195,8 @@ def _collect(results, out: Path, done: dict, todo: list[int], say, t0: float, pa
 
     durations: list[float] = []
     for k, rec in enumerate(results, 1):
+        if parallel is not None:  # how many ran at once, for a later run's estimate (measured_seconds)
+            rec["timing_s"]["side_by_side"] = parallel
         done[rec["replicate"]] = save_replicate(out, rec)
         elapsed = time.perf_counter() - t0
         # the finished replicates' own mean duration over the parallel workers: the first replicates
@@ -198,7 +222,12 @@ def _check_out(cell: Cell, out: Path, ray: str | None) -> None:
             raise HapticlogError(f"--out {out}: {p} is a file, not a folder")
     path = out / "cell.json"
     if path.is_file():
-        theirs = json.loads(path.read_text())
+        try:
+            theirs = json.loads(path.read_text())
+        except json.JSONDecodeError:
+            raise HapticlogError(f"{path} is damaged; restore it or choose another --out") from None
+        if not isinstance(theirs, dict):
+            raise HapticlogError(f"{path} is not a configuration; restore it or choose another --out")
         theirs.pop("replicates", None)
         if {k: v for k, v in cell.to_json().items() if k != "replicates"} != theirs:
             raise HapticlogError(
