@@ -1,6 +1,6 @@
 """What step 2 of the primary cell costs per replicate, and how much of it the optimiser alone costs:
-why `hapticlog experiment`'s primary cell cannot meet issue 13's 45-minute target on 2 cores without
-changing the pre-registered protocol (10 000 epochs, 40 decoders per replicate, 20 replicates).
+the measurement behind docs/results.md's account of issue 13's 45-minute target (10 000 epochs, 40
+decoders per replicate, 20 replicates on 2 cores, as pre-registered).
 
     .venv/bin/python scripts/bench_step2.py [EPOCHS]
 
@@ -8,10 +8,9 @@ Trains the replicate's step-2 models on random data of the study's shapes, stack
 stacks them (hapticlog.study.lab_study.generate_all: the 32 frozen-encoder decoders of the 4 splits in
 one batched loop, the 8 joint baselines in another; 6 or 8 demonstrations each; one thread, as each
 study worker runs), and reports CPU seconds per replicate at 10 000 epochs. Beside it, torch's fused
-Adam step alone on the same parameters: the part no rewrite of the forward and backward passes can
-remove (its cost per parameter does not fall with fewer parameters, so it is the kernel's arithmetic,
-not memory traffic). CPU time (time.process_time): the machine is shared, wall time would count the
-neighbours.
+Adam step alone on the same number of parameters: a part that a faster forward and backward pass
+would not remove. CPU time (time.process_time): the machine is shared, wall time would count the
+neighbours; run it with nothing else running, since two processes side by side each run slower.
 """
 
 from __future__ import annotations
