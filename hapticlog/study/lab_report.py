@@ -32,7 +32,7 @@ def tables_md(results: dict) -> str:
     models = _models(results)
     s = results["summary"]
     R, planned = results["replicates"], results["cell"]["replicates"]
-    counted = f"{R} of {planned} replicates" if R <= planned else f"{R} replicates; the design asks for {planned}"
+    counted = f"{R} of {planned} replicates" if planned >= R else f"{R} replicates; the design asks for {planned}"
     lines = [f"# Results of configuration `{results['cell']['name']}` ({counted})", ""]
     if planned > R:
         lines += [
