@@ -46,6 +46,12 @@ def counts(cell: Cell) -> dict[str, int]:
     }
 
 
+def side_by_side(workers: int, todo: int) -> int:
+    """How many replicates a local run of `todo` replicates with `workers` processes runs at once: what
+    the estimate divides by, and what a finished replicate's measured time must match to be used."""
+    return max(1, min(workers, todo))
+
+
 def estimate_seconds(
     cell: Cell, replicates: int, workers: int, pool_missing: int, measured: list[float] | None = None
 ) -> dict[str, float]:
@@ -62,7 +68,7 @@ def estimate_seconds(
             * SECONDS_PER_STEP1_SAMPLE_EPOCH[cell.architecture]
         )
         per = lab_frames * SECONDS_PER_LAB_FRAME + step2 + step1
-    parallel = max(1, min(workers, replicates))
+    parallel = side_by_side(workers, replicates)
     pool = pool_missing * SECONDS_PER_POOL_EPISODE / max(1, workers)
     return {"pool": pool, "per_replicate": per, "total": pool + per * replicates / parallel}
 
@@ -80,7 +86,7 @@ def plan_text(
         f"{'on' if cell.contact_variability else 'off'}, demonstrator variability "
         f"{'on' if cell.demonstrator_variability else 'off'}, architecture {cell.architecture} (hidden {cell.hidden_dim})",
         f"[experiment] {done + len(todo)} replicates ({done} already done, {len(todo)} to run"
-        f"{f', {min(workers, len(todo))} at a time' if todo else ''}); "
+        f"{f', {side_by_side(workers, len(todo))} at a time' if todo else ''}); "
         f"each: step 1 on M in {list(cell.m_values)} of a {cell.pool_size}-exploration sim pool "
         f"({step1}), "
         f"{c['decoder_trainings']} step-2 trainings x {cell.lfd_epochs} epochs, 12 lab demonstrations, "
@@ -172,8 +178,8 @@ def run_cell(
             _collect(map(_replicate_task, tasks), out, done, todo, say, t0)
         else:
             ctx = multiprocessing.get_context("fork")
-            with ctx.Pool(min(workers, len(todo)), maxtasksperchild=1) as mp_pool:
-                parallel = min(workers, len(todo))
+            parallel = side_by_side(workers, len(todo))
+            with ctx.Pool(parallel, maxtasksperchild=1) as mp_pool:
                 _collect(mp_pool.imap_unordered(_replicate_task, tasks), out, done, todo, say, t0, parallel)
     records = [done[r] for r in sorted(done)]
     return report_cell(cell, out, records, seconds=time.perf_counter() - t0)
@@ -184,7 +190,7 @@ def measured_seconds(done: dict, workers: int, todo: int) -> list[float]:
     the estimate: only those measured with as many replicates side by side as this run will have (a
     replicate alone runs faster than two together); records without the count (before it was kept)
     count as measured two at a time, as those runs were."""
-    parallel = max(1, min(workers, todo))
+    parallel = side_by_side(workers, todo)
     return [rec["timing_s"]["total"] for rec in done.values() if rec["timing_s"].get("side_by_side", 2) == parallel]
 
 
