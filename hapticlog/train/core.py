@@ -172,7 +172,7 @@ def pretrain_core(config, x, seeds, epochs: int, batch_size: int, lr: float, pro
     n_batches = math.ceil(M / bs)
     perm_gens = [_generator(s, 3) for s in seeds]
     eps_noise = _Noise(seeds, 1, (bs, L), "normal")
-    drop_noise = _Noise(seeds, 2, (bs, config.dropout_width), "uniform")
+    drop_noise = _Noise(seeds, 2, (bs, config.haptic_dropout_width), "uniform")
     hist = torch.zeros(epochs, K)
     rec_hist, kl_hist = torch.zeros(epochs, K), torch.zeros(epochs, K)
     rows = torch.arange(K)[:, None]
@@ -243,7 +243,7 @@ def lfd_core(
             )
     rows = [int(r) for r in weight.sum(-1).tolist()]  # real demonstrations come first
     eps_noise = _Noise(seeds, 11, (N, L), "normal", rows)
-    drop_noise = _Noise(seeds, 12, (N, config.dropout_width), "uniform", rows)
+    drop_noise = _Noise(seeds, 12, (N, config.motion_dropout_width), "uniform", rows)
     mean_weight = weight / weight.sum(-1, keepdim=True)  # (K, N)
     hist = torch.zeros(epochs, K)
     t0 = time.perf_counter()
@@ -271,20 +271,32 @@ def lfd_core(
 
 
 class torch_threads:
-    """Run torch single-threaded (or with n threads) and restore the previous setting: these
-    matrices are tiny, and on a busy 2-core machine a second thread costs 10x in contention."""
+    """Run the numerical libraries with n threads (None: leave torch's setting) and restore the
+    previous settings: torch's intra-op pool and, through threadpoolctl, every BLAS and OpenMP pool
+    numpy, scipy and scikit-learn use. These matrices are tiny, so one thread is also the fastest on
+    a busy 2-core machine (a second costs 10x in contention); and a threaded BLAS reduction may sum
+    in an order that depends on the thread count, so results promised identical on every path (a
+    local pool, a Ray worker that Ray starts with OMP_NUM_THREADS=1) must all run under the same
+    count (issue 22: PCA and RidgeCV differed in the 7th digit between the driver and a Ray worker)."""
 
     def __init__(self, n: int | None):
         self.n = n
+        self._limits = None
 
     def __enter__(self):
         import torch
+        from threadpoolctl import threadpool_limits
 
         self.prev = torch.get_num_threads()
         if self.n:
             torch.set_num_threads(self.n)
+            self._limits = threadpool_limits(limits=self.n)
+        return self
 
     def __exit__(self, *exc):
         import torch
 
+        if self._limits is not None:
+            self._limits.restore_original_limits()
+            self._limits = None
         torch.set_num_threads(self.prev)
