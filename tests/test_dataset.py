@@ -203,10 +203,15 @@ def test_context_exit_on_error_keeps_finished_episodes(tmp_path):
 
 
 def test_commit_point_is_replaced_atomically_and_damage_is_named(tmp_path, monkeypatch):
-    """info.json is written to a temporary file and renamed: a crash before the rename leaves the
-    previous commit intact; a damaged info.json (written by something else) is one clear error."""
+    """On a filesystem that cannot swap folders (commits written in place): info.json is written to
+    a temporary file and renamed, so a crash before the rename leaves the previous commit intact and
+    reopening finishes the commit; a damaged info.json (written by something else) is one clear error.
+    (Where folders can be swapped, tests/test_commit_faults.py stops the writer at every step.)"""
     import os
 
+    import hapticlog.dataset.writer as writer_module
+
+    monkeypatch.setattr(writer_module, "can_exchange", lambda folder: False)
     root = tmp_path / "d"
     eps = _episodes(4)
     with HapticDatasetWriter.create(root, "exploration", commit_every=2) as w:

@@ -4,9 +4,12 @@ one writer at a time hold a dataset (docs/datasets.md)."""
 
 from __future__ import annotations
 
+import ctypes
+import errno
 import fcntl
 import json
 import os
+import shutil
 from pathlib import Path
 
 from hapticlog.dataset.lerobot_format import (
@@ -94,6 +97,104 @@ def write_parquet_atomically(pq, table, path: Path) -> None:
 
 class CreatedMeanwhile(HapticlogError):
     pass
+
+
+# -- the commit point: one atomic directory swap ---------------------------------------------------
+# LeRobot reads a dataset from several files at once (meta/info.json's counts, every data and
+# episodes-metadata parquet its globs find), so no order of writing files into the dataset makes
+# every instant consistent for it. A commit therefore builds the next state of the dataset beside
+# it (hard links to every committed file, plus the new ones) and swaps the two folders with one
+# renameat2(RENAME_EXCHANGE): a reader, or a crash, sees the old dataset or the new, never a mix.
+_RENAME_EXCHANGE = 2
+_AT_FDCWD = -100
+_UNSUPPORTED = {errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EXDEV}
+
+
+def _renameat2(a: Path, b: Path, flags: int) -> None:
+    libc = ctypes.CDLL(None, use_errno=True)
+    fn = getattr(libc, "renameat2", None)
+    if fn is None:  # a libc without it (glibc < 2.28)
+        raise OSError(errno.ENOSYS, "renameat2 is not available", str(a))
+    if fn(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), flags) != 0:
+        err = ctypes.get_errno()
+        raise OSError(err, os.strerror(err), str(a), None, str(b))
+
+
+def exchange_dirs(a: Path, b: Path) -> None:
+    """Swap the directory entries `a` and `b` atomically (Linux renameat2 RENAME_EXCHANGE)."""
+    _renameat2(a, b, _RENAME_EXCHANGE)
+
+
+def can_exchange(folder: Path) -> bool:
+    """Whether the filesystem holding `folder` can swap two of its entries atomically (ext4, xfs,
+    btrfs, tmpfs and overlayfs can; some network filesystems cannot)."""
+    probe = folder / f".hapticlog-exchange-probe-{os.getpid()}"
+    try:
+        (probe / "a").mkdir(parents=True)
+        (probe / "b").mkdir()
+        exchange_dirs(probe / "a", probe / "b")
+        return True
+    except OSError as err:
+        if err.errno in _UNSUPPORTED:
+            return False
+        raise
+    finally:
+        shutil.rmtree(probe, ignore_errors=True)
+
+
+def link_tree(src: Path, dst: Path) -> None:
+    """`dst` (an empty folder) made to hold what `src` holds, every file a hard link to src's:
+    the next commit's starting point, at the cost of one link per file. Files are only ever
+    replaced by rename (atomic_write_text, write_parquet_atomically), never rewritten in place,
+    so changing a file in `dst` never changes the one in `src`. Every folder is fsynced."""
+    for here, dirs, files in os.walk(src):
+        rel = Path(here).relative_to(src)
+        for d in dirs:
+            (dst / rel / d).mkdir()
+        for f in files:
+            os.link(Path(here) / f, dst / rel / f)
+    for here, _, _ in os.walk(dst):
+        fsync_dir(Path(here))
+
+
+def sibling_workspace(root: Path, what: str) -> Path:
+    """A new hidden folder beside `root` (same filesystem, so a rename or swap with it is atomic),
+    named after it: `.NAME.XXXX.creating` for a dataset not yet committed once, `.NAME.XXXX.commit`
+    for the next state of one being committed."""
+    import tempfile
+
+    return Path(tempfile.mkdtemp(prefix=f".{root.name}.", suffix=f".{what}", dir=root.parent))
+
+
+def remove_stale_workspaces(root: Path, holding_lock: bool) -> list[Path]:
+    """Remove what killed writers left beside `root`: a `.commit` folder (the old state after the
+    swap, or an unfinished next state; called only by the holder of root's lock, so no live writer
+    owns one) and a `.creating` folder whose own lock no process holds (its writer died before its
+    first commit, so it holds no finished episode). Returns what it removed."""
+    removed = []
+    for path in sorted(root.parent.glob(f".{root.name}.*.commit")) if holding_lock else []:
+        shutil.rmtree(path, ignore_errors=True)
+        removed.append(path)
+    for path in sorted(root.parent.glob(f".{root.name}.*.creating")):
+        try:
+            fd = os.open(path / LOCK_PATH, os.O_RDWR | os.O_CLOEXEC)
+        except FileNotFoundError:
+            # killed before it took its lock: it holds no episode (a creator that is alive in that
+            # instant, racing this one for the same new dataset, is refused at its next step)
+            shutil.rmtree(path, ignore_errors=True)
+            removed.append(path)
+            continue
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            continue  # its writer is alive
+        finally:
+            os.close(fd)
+        shutil.rmtree(path, ignore_errors=True)
+        removed.append(path)
+    return removed
 
 
 class WriterLock:

@@ -15,11 +15,20 @@ LeRobot's schema, stats and metadata helpers, each tested equal to LeRobot's, so
 Why not LeRobot's `add_frame`/`save_episode`: that path costs ~230-330 ms per 400-frame episode here (docs/bench/record.json),
 90% of it an image-embedding pass that does nothing without images, and it keeps a parquet file
 open across episodes, so a crash leaves a data file without a footer and an info.json that
-counts episodes whose metadata is still in a buffer. Here each commit writes one new data file
-and one new episodes-metadata file (renamed into place when complete), then info.json last; on
-reopening, a commit whose files are all complete is finished and anything else written after the
-last info.json is removed. A crash at any instant therefore loses at most the uncommitted
-episodes and never the dataset.
+counts episodes whose metadata is still in a buffer.
+
+The commit point is one atomic step for every reader, LeRobot's included (LeRobot reads info.json's
+counts and globs every parquet file, so no order of writes inside the dataset is consistent at every
+instant). A new dataset is built under a hidden name beside DIR and renamed to DIR at its first
+commit, so DIR never holds a dataset of 0 episodes. Each later commit builds the next state beside
+DIR (hard links to every committed file, the new data and episodes-metadata files, new stats,
+sponges and info.json) and swaps the two folders with renameat2(RENAME_EXCHANGE)
+(hapticlog.dataset.files). A crash at any instant leaves DIR as it was before or after a commit,
+plus a hidden folder beside it that the next writer removes; it loses at most the uncommitted
+episodes. On a filesystem that cannot swap folders, commits write into DIR in the order data,
+episodes metadata, stats, sponges, info.json, and reopening finishes or removes what a crash left
+(hapticlog.dataset.integrity.repair_commit); there LeRobot may see a commit's data file a moment
+before its info.json.
 """
 
 from __future__ import annotations
@@ -29,7 +38,6 @@ import json
 import os
 import shutil
 import sys
-import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -45,9 +53,14 @@ from hapticlog.dataset.files import (
     WriterLock,
     a_dataset,
     atomic_write_text,
+    can_exchange,
     chunk_file,
+    exchange_dirs,
     fsync_dir,
+    link_tree,
     read_json,
+    remove_stale_workspaces,
+    sibling_workspace,
     write_info,
     write_parquet_atomically,
     write_stats,
@@ -91,14 +104,19 @@ class HapticDatasetWriter:
     and removing whatever a crash left behind. Every writer holds the dataset's lock until closed.
     """
 
-    def __init__(self, root: Path, hl_meta: dict, commit_every: int, lock: WriterLock) -> None:
+    def __init__(
+        self, root: Path, hl_meta: dict, commit_every: int, lock: WriterLock, staged: Path | None = None
+    ) -> None:
         self.root = Path(root)
         self.hl_meta = hl_meta
         self.commit_every = max(1, int(commit_every))
-        self.info = load_info(self.root)
-        self.stats = load_stats(self.root)
-        tasks_path = self.root / "meta/tasks.parquet"
-        self.tasks: dict[str, int] = load_tasks(self.root) if tasks_path.exists() else {}
+        # A new dataset lives in `staged` (hidden, beside root) until its first commit renames it.
+        self._staged = staged
+        here = staged or self.root
+        self.info = load_info(here)
+        self.stats = load_stats(here)
+        tasks_path = here / "meta/tasks.parquet"
+        self.tasks: dict[str, int] = load_tasks(here) if tasks_path.exists() else {}
         self.features = self.info.features
         self.schema = hf_arrow_schema(self.features)
         self._pending: list[tuple[Episode, Sponge, dict | None]] = []
@@ -107,6 +125,8 @@ class HapticDatasetWriter:
         # (when a commit interrupted part-way runs again).
         self._uncommitted: set[Path] = set()
         self._file_number = self._next_file_number()
+        self._swap = staged is None and can_exchange(self.root.parent)
+        self._join_if_created_meanwhile = False  # open_or_create sets it
 
     # -- construction -------------------------------------------------------------------------
 
@@ -129,35 +149,28 @@ class HapticDatasetWriter:
             raise HapticlogError(
                 f"{root} already exists and is not empty; choose a new {flag} (nothing in it was touched)"
             )
-        # Built under a temporary name, locked, then renamed into place: a crash never leaves a
-        # half-made dataset at `root`, and of two processes creating it at once one gets it and
-        # the other is told (the rename fails on a non-empty directory). The metadata is what
-        # LeRobotDatasetMetadata.create(..., use_videos=False) writes (its repo_id is not stored
-        # on disk), without importing lerobot.datasets (hapticlog.dataset.lerobot_format).
+        # Built under a hidden name beside `root` and renamed into place at its first commit (see the
+        # module docstring): `root` never holds a dataset of 0 episodes, which LeRobot cannot open.
+        # The metadata is what LeRobotDatasetMetadata.create(..., use_videos=False) writes (its
+        # repo_id is not stored on disk), without importing lerobot.datasets (lerobot_format).
         root.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f".{root.name}.", suffix=".creating", dir=root.parent))
+        remove_stale_workspaces(root, holding_lock=False)
+        staging = sibling_workspace(root, "creating")
         lock = None
         try:
             (staging / "meta").mkdir()
+            lock = WriterLock(staging)  # flock holds the file, not its name: it survives the rename
             features = {**FEATURES, SPONGE_KEY: sponge_feature(kind)}  # labels that travel (dataset.labels)
             write_info(new_dataset_info(FPS, features, robot_type_of(recording)), staging)
             hl_meta = {"format_version": FORMAT_VERSION, "kind": kind, "recording": recording or {}}
             atomic_write_text(staging / HAPTICLOG_META, json.dumps(hl_meta, indent=2) + "\n")
             (staging / SPONGES_META).touch()
-            lock = WriterLock(staging)  # flock holds the file, not its name: it survives the rename
-            try:
-                os.rename(staging, root)
-            except OSError:
-                raise CreatedMeanwhile(
-                    f"{root} was created by another process meanwhile; nothing was written to it"
-                ) from None
         except BaseException:
             if lock is not None:
                 lock.release()
             shutil.rmtree(staging, ignore_errors=True)
             raise
-        fsync_dir(root.parent)
-        return cls(root, hl_meta, commit_every, lock)
+        return cls(root, hl_meta, commit_every, lock, staged=staging)
 
     @classmethod
     def open(cls, root: str | Path, kind: str, *, commit_every: int = 50) -> HapticDatasetWriter:
@@ -174,6 +187,7 @@ class HapticDatasetWriter:
         # Lock before looking further: another writer's commit in progress is not a crash leftover.
         lock = WriterLock(root)
         try:
+            remove_stale_workspaces(root, holding_lock=True)
             for line in repair_commit(root, verify_for_append(root)).lines():
                 print(f"hapticlog: {line}", file=sys.stderr)
             return cls(root, hl_meta, commit_every, lock)
@@ -185,10 +199,9 @@ class HapticDatasetWriter:
     def open_or_create(cls, root: str | Path, kind: str, **kwargs: Any) -> HapticDatasetWriter:
         root = Path(root)
         if not (root / INFO_PATH).exists():
-            try:
-                return cls.create(root, kind, **kwargs)
-            except CreatedMeanwhile:
-                pass  # another process made it a moment ago: append to it like any other
+            writer = cls.create(root, kind, **kwargs)
+            writer._join_if_created_meanwhile = True
+            return writer
         return cls.open(root, kind, commit_every=kwargs.get("commit_every", 50))
 
     # -- writing -------------------------------------------------------------------------------
@@ -204,17 +217,80 @@ class HapticDatasetWriter:
             self.commit()
 
     def commit(self) -> None:
-        """Write pending episodes: data file, episodes metadata, stats, sponges, then info.json."""
+        """Write pending episodes (data file, episodes metadata, tasks, stats, sponges, info.json)
+        into the dataset's next state, then publish it in one atomic step (module docstring)."""
         if not self._pending:
             return
         if self._lock is None:
             raise RuntimeError(f"the writer of {self.root} is closed")
+        if self._staged is not None:
+            target = self._staged
+        elif self._swap:
+            target = sibling_workspace(self.root, "commit")
+        else:
+            target = self.root
+        try:
+            if target not in (self._staged, self.root):
+                link_tree(self.root, target)
+            info, stats, tasks = self._write_commit(target)
+            self._publish(target)
+        except CreatedMeanwhile:
+            if not self._join_if_created_meanwhile:
+                raise
+            self._join_existing()  # open_or_create: another process made it first; append to it
+            return
+        except BaseException:
+            if target not in (self._staged, self.root) and target.exists():
+                shutil.rmtree(target, ignore_errors=True)  # not swapped in: `root` is as it was
+            raise
+        self.info, self.stats, self.tasks = info, stats, tasks
+        self._file_number += 1
+        self._pending = []
+        self._uncommitted = set()
+
+    def _join_existing(self) -> None:
+        """Become a writer of the dataset another process created at `root` before this one's first
+        commit, and commit the pending episodes there (open checks it is of the same kind)."""
+        pending, staged = self._pending, self._staged
+        assert self._lock is not None and staged is not None
+        other = type(self).open(self.root, self.hl_meta["kind"], commit_every=self.commit_every)
+        self._lock.release()
+        shutil.rmtree(staged, ignore_errors=True)
+        self.__dict__.update(other.__dict__)
+        self._pending = pending
+        self.commit()
+
+    def _publish(self, target: Path) -> None:
+        """Make `target` the dataset at `root`: the first commit's rename, a later commit's swap (then
+        the old state, now at `target`'s name, is removed), or nothing when it was written in place."""
+        if target == self.root:
+            return
+        if target == self._staged:
+            try:
+                os.rename(target, self.root)  # also over an empty folder; refused over a non-empty one
+            except OSError:
+                raise CreatedMeanwhile(
+                    f"{self.root} was created by another process meanwhile; the {len(self._pending)} episodes "
+                    f"recorded here are kept, as a complete dataset, in {target}"
+                ) from None
+            self._staged = None
+            self._swap = can_exchange(self.root.parent)
+            fsync_dir(self.root.parent)
+            return
+        exchange_dirs(target, self.root)  # the commit point
+        fsync_dir(self.root.parent)
+        shutil.rmtree(target)
+
+    def _write_commit(self, here: Path) -> tuple[Any, dict, dict[str, int]]:
+        """The pending episodes' files written into `here` (the dataset's next state); returns the new
+        info and stats. Idempotent, so a commit interrupted part-way (Ctrl-C, SIGTERM) can run again:
+        files are replaced, never appended to, and the writer's state changes only after publishing."""
         pending = self._pending
-        self._register_tasks({t for ep, _, _ in pending for t in np.unique(ep.phase).tolist()})
+        tasks = self._write_tasks(here, {t for ep, _, _ in pending for t in np.unique(ep.phase).tolist()})
         chunk, file = chunk_file(self._file_number, self.info.chunks_size)
         first_episode = self.info.total_episodes
         first_frame = self.info.total_frames
-        phase_to_task = np.array([self.tasks.get(p, -1) for p in PHASES], dtype=np.int64)
+        phase_to_task = np.array([tasks.get(p, -1) for p in PHASES], dtype=np.int64)
 
         columns: dict[str, list[np.ndarray]] = {k: [] for k in self.schema.names}
         episode_rows: list[dict] = []
@@ -254,43 +330,44 @@ class HapticDatasetWriter:
             episode_rows.append(row)
             frame += n
 
-        data_path = self.root / DEFAULT_DATA_PATH.format(chunk_index=chunk, file_index=file)
-        episodes_path = self.root / DEFAULT_EPISODES_PATH.format(chunk_index=chunk, file_index=file)
-        for path in (data_path, episodes_path):
-            if path.exists() and path not in self._uncommitted:
-                raise HapticlogError(f"{path} already exists; refusing to overwrite it (nothing was changed)")
-        self._uncommitted |= {data_path, episodes_path}
-        self._write_data_file(data_path, {k: np.concatenate(v) for k, v in columns.items()})
-        self._write_episodes_file(episodes_path, episode_rows)
-        # Everything below is idempotent, so a commit interrupted part-way (Ctrl-C, SIGTERM) can
-        # simply run again: files are replaced, not appended to, and in-memory state changes last.
+        data_rel = Path(DEFAULT_DATA_PATH.format(chunk_index=chunk, file_index=file))
+        episodes_rel = Path(DEFAULT_EPISODES_PATH.format(chunk_index=chunk, file_index=file))
+        for rel in (data_rel, episodes_rel):
+            if (here / rel).exists() and rel not in self._uncommitted:
+                raise HapticlogError(
+                    f"{self.root / rel} already exists; refusing to overwrite it (nothing was changed)"
+                )
+        self._uncommitted |= {data_rel, episodes_rel}
+        self._write_data_file(here / data_rel, {k: np.concatenate(v) for k, v in columns.items()})
+        self._write_episodes_file(here / episodes_rel, episode_rows)
         new_stats = aggregate_stats(([self.stats] if self.stats else []) + episode_stats)
-        write_stats(new_stats, self.root)
-        committed = self._committed_sponge_lines(first_episode)
+        write_stats(new_stats, here)
+        committed = self._committed_sponge_lines(here, first_episode)
         committed += [
             json.dumps({"episode_index": first_episode + offset, **sponge.to_json(), **(extra or {})})
             for offset, (_, sponge, extra) in enumerate(pending)
         ]
-        atomic_write_text(self.root / SPONGES_META, "".join(line + "\n" for line in committed))
+        atomic_write_text(here / SPONGES_META, "".join(line + "\n" for line in committed))
         info = copy.copy(self.info)
         info.total_episodes = first_episode + len(pending)
         info.total_frames = frame
-        info.total_tasks = len(self.tasks)
+        info.total_tasks = len(tasks)
         info.splits = {"train": f"0:{info.total_episodes}"}
-        write_info(info, self.root)  # the commit point
-        self.info, self.stats = info, new_stats
-        self._file_number += 1
-        self._pending = []
-        self._uncommitted = set()
+        write_info(info, here)  # the commit point where `here` is the dataset itself (no swap)
+        return info, new_stats, tasks
 
     def close(self) -> None:
-        """Commit what is pending and release the dataset's lock."""
+        """Commit what is pending and release the dataset's lock. A new dataset that never got an
+        episode leaves nothing behind: there is nothing at `root`, and its hidden folder goes."""
         try:
             self.commit()
         finally:
             if self._lock is not None:
                 self._lock.release()
                 self._lock = None
+            if self._staged is not None and not self._pending:
+                shutil.rmtree(self._staged, ignore_errors=True)
+                self._staged = None
 
     def __enter__(self) -> HapticDatasetWriter:
         return self
@@ -303,30 +380,32 @@ class HapticDatasetWriter:
 
     def _next_file_number(self) -> int:
         """Past every data and episodes-metadata file there is, so no commit can land on one."""
-        keys = [*numbered_files(self.root / "data"), *numbered_files(self.root / "meta/episodes")]
+        here = self._staged or self.root
+        keys = [*numbered_files(here / "data"), *numbered_files(here / "meta/episodes")]
         if not keys:
             return 0
         chunk, file = max(keys)
         return chunk * self.info.chunks_size + file + 1
 
-    def _committed_sponge_lines(self, total: int) -> list[str]:
+    def _committed_sponge_lines(self, here: Path, total: int) -> list[str]:
         """The meta/sponges.jsonl lines of the committed episodes; rebuilt from the labels in the
         data when the file is gone (a dataset LeRobot's tools rewrote)."""
-        path = self.root / SPONGES_META
+        path = here / SPONGES_META
         if path.exists():
             return path.read_text().splitlines()[:total]
-        records, _ = read_sponges(self.root, {**self.info.to_dict(), "total_episodes": total})
+        records, _ = read_sponges(here, {**self.info.to_dict(), "total_episodes": total})
         return [json.dumps(record) for record in records]
 
-    def _register_tasks(self, phase_indices: Iterable[int]) -> None:
+    def _write_tasks(self, here: Path, phase_indices: Iterable[int]) -> dict[str, int]:
+        """The tasks after this commit (the committed ones, then any new phase), written into `here`."""
         import pyarrow.parquet as pq
 
-        new = [PHASES[i] for i in sorted(phase_indices) if PHASES[i] not in self.tasks]
-        if not new:
-            return
-        for task in new:
-            self.tasks[task] = len(self.tasks)
-        write_parquet_atomically(pq, tasks_table(self.tasks), self.root / DEFAULT_TASKS_PATH)
+        tasks = dict(self.tasks)
+        for task in (PHASES[i] for i in sorted(phase_indices)):
+            tasks.setdefault(task, len(tasks))
+        if tasks != self.tasks or not (here / DEFAULT_TASKS_PATH).exists():
+            write_parquet_atomically(pq, tasks_table(tasks), here / DEFAULT_TASKS_PATH)
+        return tasks
 
     def _write_data_file(self, path: Path, columns: dict[str, np.ndarray]) -> None:
         """Arrow arrays straight from numpy, in the schema (and HF metadata) LeRobot derives from the
