@@ -1,9 +1,11 @@
-"""The pre-registered study's named configurations (docs/preregistration.md, section 8): the
-primary cell, its two sensitivity variants (linear architecture, equal step-1 optimiser steps)
-and the 12 cells of the sensitivity grid. `hapticlog experiment --config NAME` runs one of them;
-`--config previous` is the earlier one-simulator study (hapticlog.study.pipeline).
+"""The pre-registered study's named configurations. `primary` is registration 2's primary cell
+(docs/preregistration2.md: the paper's one-layer motion decoder, fresh replicate seeds); `template`
+is registration 1's primary cell (docs/preregistration.md, now a sensitivity cell), with its
+sensitivity variants (linear architecture, equal step-1 optimiser steps) and the 12 cells of its
+sensitivity grid. `hapticlog experiment --config NAME` runs one of them; `--config previous` is
+the earlier one-simulator study (hapticlog.study.pipeline).
 
-Every number here is the pre-registration's, as amended before any run (Amendment 1 in
+Every number here is a registration's, as amended before any run (Amendment 1 in
 docs/preregistration.md: hidden width 32, the paper's 10000 step-2 epochs); none is tuned to a result.
 """
 
@@ -23,6 +25,8 @@ NO_DECODER = ("mean_demo", "demonstration")
 
 POOL_SEED = 20261213  # the 5000-exploration sim pool, recorded once
 BOOTSTRAP_SEED = 20261213
+REGISTRATION1_SEEDS = 20261213  # replicate seeds of registration 1's cells
+REGISTRATION2_SEEDS = 20261221  # registration 2's fresh replicates (docs/preregistration2.md)
 SENSORS = ("none", "lab_grade", "low_cost")
 
 
@@ -45,6 +49,11 @@ class Cell:
     lfd_epochs: int = 10000  # the paper's (Amendment 1 keeps it)
     wipe_start: int = 300  # endpoints over wipe frames wipe_start..1999
     splits: tuple[str, ...] = tuple(SPLITS)  # the paper's four; fewer only for the smoke test
+    # replicate r's seeds come from SeedSequence([seed_base, 0x5EED, r]) (lab_study.replicate_seeds)
+    seed_base: int = REGISTRATION1_SEEDS
+    # the analysis rule: 1 (registration 1: failures imputed at the split's worst value) or 2
+    # (registration 2: failures their own endpoint, complete pairs in interpretable splits)
+    registration: int = 1
 
     def __post_init__(self) -> None:
         if self.sensor not in SENSORS:
@@ -81,20 +90,22 @@ class Cell:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
 
 
-PRIMARY = Cell("primary")
+TEMPLATE = Cell("template")  # registration 1's primary cell
+PRIMARY = Cell("primary", architecture="literal", seed_base=REGISTRATION2_SEEDS, registration=2)
 
 
 def _grid() -> dict[str, Cell]:
-    """The 12 sensitivity cells; the one with the primary cell's settings is the primary cell itself
-    (named `primary`), so `--config grid --out DIR` reuses DIR/primary instead of computing it again."""
+    """Registration 1's 12 sensitivity cells; the one with the template cell's settings is that cell
+    itself (named `template`), so `--config grid --out DIR` reuses DIR/template instead of computing
+    it again."""
     out = {}
     for sensor in SENSORS:
         for contact in (False, True):
             for demo in (False, True):
                 name = f"grid-{sensor}-contact_{'on' if contact else 'off'}-demo_{'on' if demo else 'off'}"
                 cell = Cell(name, sensor=sensor, contact_variability=contact, demonstrator_variability=demo)
-                if dataclasses.replace(cell, name=PRIMARY.name) == PRIMARY:
-                    cell = PRIMARY
+                if dataclasses.replace(cell, name=TEMPLATE.name) == TEMPLATE:
+                    cell = TEMPLATE
                 out[cell.name] = cell
     return out
 
@@ -102,10 +113,11 @@ def _grid() -> dict[str, Cell]:
 GRID = _grid()
 CELLS: dict[str, Cell] = {
     "primary": PRIMARY,
-    "linear": dataclasses.replace(PRIMARY, name="linear", architecture="linear"),
-    "equal_steps": dataclasses.replace(PRIMARY, name="equal_steps", equal_steps=6400),
-    **{name: cell for name, cell in GRID.items() if name != PRIMARY.name},
-    # every stage on a small scale, one split (tests, trying the command out)
+    "template": TEMPLATE,
+    "linear": dataclasses.replace(TEMPLATE, name="linear", architecture="linear"),
+    "equal_steps": dataclasses.replace(TEMPLATE, name="equal_steps", equal_steps=6400),
+    **{name: cell for name, cell in GRID.items() if name != TEMPLATE.name},
+    # every stage on a small scale, one split (tests, trying the command out): the primary design
     "smoke": dataclasses.replace(
         PRIMARY,
         name="smoke",
@@ -119,7 +131,7 @@ CELLS: dict[str, Cell] = {
         splits=("friction_interpolation",),
     ),
 }
-GRID_CELLS = tuple(GRID)  # the primary cell among them
+GRID_CELLS = tuple(GRID)  # the template cell among them
 
 
 def get_cell(name: str) -> Cell:

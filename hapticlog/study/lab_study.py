@@ -33,15 +33,15 @@ import numpy as np
 from hapticlog.episode import EXPLORATION_FRAMES
 from hapticlog.errors import HapticlogError
 from hapticlog.sponges import GRID, random_sponge
-from hapticlog.study.cells import BOOTSTRAP_SEED, JOINT_MODELS, POOL_SEED, PRETRAINED, Cell
+from hapticlog.study.cells import JOINT_MODELS, POOL_SEED, PRETRAINED, Cell
 from hapticlog.study.config import STUDY_LIMITS, split_sponges
 
 GRID_NAMES = list(GRID)
 FIXED_LOGVAR = -30.0  # a fixed projection's "posterior": std 3e-7, so sampling z changes nothing
 
 
-def replicate_seeds(r: int) -> dict[str, int]:
-    seq = np.random.SeedSequence([BOOTSTRAP_SEED, 0x5EED, int(r)])
+def replicate_seeds(cell: Cell, r: int) -> dict[str, int]:
+    seq = np.random.SeedSequence([cell.seed_base, 0x5EED, int(r)])
     names = ("subsets", "lab", "demonstrator", "init", "probe")
     return {n: int(s.generate_state(1)[0]) for n, s in zip(names, seq.spawn(len(names)), strict=True)}
 
@@ -140,7 +140,7 @@ def scaled_forces(config, stats: dict, forces: np.ndarray) -> np.ndarray:
 def draw_subsets(cell: Cell, r: int, pool_forces: np.ndarray) -> dict[int, np.ndarray]:
     """Replicate r's step-1 sets: for each M, M pool explorations drawn without replacement,
     independently per M (not nested). Only these travel to wherever the replicate runs."""
-    rng = np.random.default_rng(replicate_seeds(r)["subsets"])
+    rng = np.random.default_rng(replicate_seeds(cell, r)["subsets"])
     return {m: pool_forces[np.sort(rng.choice(len(pool_forces), size=m, replace=False))] for m in cell.m_values}
 
 
@@ -430,11 +430,18 @@ def probe_r2(z: np.ndarray, labels: np.ndarray) -> list[float]:
 def run_replicate(cell: Cell, r: int, subsets: dict[int, np.ndarray], keep_profiles: bool = False, say=print) -> dict:
     """Everything of replicate r, in memory (it writes nothing, so it can run on any machine): the
     record, and under "_arrays" (with keep_profiles) the force profiles and latents the figures
-    draw. The caller saves it with `save_replicate`."""
+    draw. The caller saves it with `save_replicate`. All of it runs single-threaded (torch, BLAS,
+    OpenMP), whatever the process's defaults: a local run, a pool worker and a Ray worker then
+    compute the same numbers on the same machine (a BLAS's kernels still differ between CPU models)."""
     from hapticlog.train.core import torch_threads
 
+    with torch_threads(1):
+        return _run_replicate(cell, r, subsets, keep_profiles, say)
+
+
+def _run_replicate(cell: Cell, r: int, subsets: dict[int, np.ndarray], keep_profiles: bool, say) -> dict:
     t0 = time.perf_counter()
-    seeds = replicate_seeds(r)
+    seeds = replicate_seeds(cell, r)
     timing: dict[str, float] = {}
 
     def stage(name: str) -> None:
@@ -445,7 +452,7 @@ def run_replicate(cell: Cell, r: int, subsets: dict[int, np.ndarray], keep_profi
     try:
         lab = lab_data(cell, robot, seeds)
         stage("lab_data")
-        with tempfile.TemporaryDirectory(prefix="hapticlog-replicate-") as work, torch_threads(1):
+        with tempfile.TemporaryDirectory(prefix="hapticlog-replicate-") as work:
             encoders = build_encoders(cell, subsets, seeds, Path(work))
             stage("step1")
             motions, train_failures, joint_latents = generate_all(cell, encoders, lab, seeds)

@@ -28,8 +28,11 @@ from hapticlog.study.config import split_sponges
 # a run with finished replicates estimates from their measured times instead (`estimate_seconds`).
 SECONDS_PER_LAB_FRAME = 2.5e-4
 SECONDS_PER_POOL_EPISODE = 0.07
-SECONDS_PER_STEP2_MODEL_EPOCH = {"template": 1.25e-3, "linear": 0.43e-3}
-SECONDS_PER_STEP1_SAMPLE_EPOCH = {"template": 1.5e-4, "linear": 0.6e-4}
+# "literal" (template VAE, one-layer motion decoder): step 1 as the template's; step 2 as the linear
+# cell's motion decoder, whose joint baselines also train the template encoder (not yet measured
+# side by side when written; the primary cell's own replicates replace it once one has finished).
+SECONDS_PER_STEP2_MODEL_EPOCH = {"template": 1.25e-3, "linear": 0.43e-3, "literal": 0.5e-3}
+SECONDS_PER_STEP1_SAMPLE_EPOCH = {"template": 1.5e-4, "linear": 0.6e-4, "literal": 1.5e-4}
 
 
 def counts(cell: Cell) -> dict[str, int]:
@@ -234,6 +237,9 @@ def _check_out(cell: Cell, out: Path, ray: str | None) -> None:
             raise HapticlogError(f"{path} is damaged; restore it or choose another --out") from None
         if not isinstance(theirs, dict):
             raise HapticlogError(f"{path} is not a configuration; restore it or choose another --out")
+        theirs.pop("replicates", None)
+        # fields added to Cell after a folder was made (seed_base, registration) hold their defaults there
+        theirs = {**Cell(name="").to_json(), **theirs}
         theirs.pop("replicates", None)
         if {k: v for k, v in cell.to_json().items() if k != "replicates"} != theirs:
             raise HapticlogError(

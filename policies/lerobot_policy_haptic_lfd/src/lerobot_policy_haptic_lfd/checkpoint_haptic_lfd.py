@@ -42,7 +42,7 @@ ALLOWED_STEPS = frozenset(
 )
 _STAT_KEYS = ("force_min", "force_max", "action_min", "action_max")
 # Fields a checkpoint written before they existed lacks; their defaults apply.
-_FIELDS_ADDED_LATER = frozenset({"pretrained_encoder", "architecture", "hidden_dim"})
+_FIELDS_ADDED_LATER = frozenset({"pretrained_encoder", "architecture", "hidden_dim", "motion_decoder"})
 
 
 def _read_json(path: Path) -> Any:

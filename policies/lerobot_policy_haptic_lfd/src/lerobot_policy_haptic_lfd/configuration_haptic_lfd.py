@@ -23,9 +23,8 @@ ACTION_KEY = "action"
 
 _ACTIVATIONS = ("relu", "sigmoid", "identity")
 _ARCHITECTURES = ("linear", "template")
-# The two readings of the paper's "1 fully connected encoder layer, 1 sampling step, and 1 fully
-# connected decoder layer with ReLU" (docs/policy.md, docs/preregistration.md), as the config fields
-# each sets: `architecture_fields(name)`.
+# The readings of the paper's architecture sentences (docs/policy.md, docs/preregistration.md,
+# docs/preregistration2.md), as the config fields each sets: `architecture_fields(name)`.
 ARCHITECTURE_PRESETS: dict[str, dict[str, Any]] = {
     # no hidden layer: Linear(2400, 2L); ReLU on the reconstruction; dropout on the latent
     "linear": {"architecture": "linear", "vae_output_activation": "relu", "motion_output_activation": "identity"},
@@ -36,6 +35,15 @@ ARCHITECTURE_PRESETS: dict[str, dict[str, Any]] = {
         "hidden_dim": 32,
         "vae_output_activation": "sigmoid",
         "motion_output_activation": "sigmoid",
+    },
+    # registration 2's primary: the template VAE, and the motion decoder as the paper's text has it,
+    # "1 fully connected layer with a dropout rate of 0.1": dropout on z, Linear(L, out), no activation
+    "literal": {
+        "architecture": "template",
+        "hidden_dim": 32,
+        "vae_output_activation": "sigmoid",
+        "motion_decoder": "linear",
+        "motion_output_activation": "identity",
     },
 }
 
@@ -89,7 +97,11 @@ class HapticLfdConfig(PreTrainedConfig):
     pretrain_batch_size: int = 32
 
     # --- motion decoder (step 2) ------------------------------------------------------------
-    motion_decoder_dropout: float = 0.1  # applied to the decoder's input latent, as for the VAE
+    # None: the architecture's own ("linear": Linear(L, out); "template": a hidden layer as the VAE's
+    # decoder). "linear" or "hidden" sets it apart from the VAE's, e.g. the "literal" preset.
+    motion_decoder: str | None = None
+    # applied to the decoder's input latent ("linear"), or to its hidden layer ("hidden")
+    motion_decoder_dropout: float = 0.1
     motion_output_activation: str = "identity"  # the paper names none; "relu" | "sigmoid" | "identity"
     lfd_lr: float = 1e-3
     lfd_epochs: int = 10000
@@ -144,6 +156,8 @@ class HapticLfdConfig(PreTrainedConfig):
                 raise HapticLfdError(f"{name}={getattr(self, name)!r}: use one of {', '.join(_ACTIVATIONS)}")
         if self.architecture not in _ARCHITECTURES:
             raise HapticLfdError(f"architecture={self.architecture!r}: use one of {', '.join(_ARCHITECTURES)}")
+        if self.motion_decoder not in (None, "linear", "hidden"):
+            raise HapticLfdError(f"motion_decoder={self.motion_decoder!r}: use linear, hidden, or leave it unset")
         for name in ("lfd_train_latent", "inference_latent"):
             if getattr(self, name) not in _LATENT_MODES:
                 raise HapticLfdError(f"{name}={getattr(self, name)!r}: use one of {', '.join(_LATENT_MODES)}")
@@ -201,9 +215,21 @@ class HapticLfdConfig(PreTrainedConfig):
         return self.motion_frames * self.motion_channels
 
     @property
-    def dropout_width(self) -> int:
-        """Width of the tensor the decoders' dropout acts on: the latent, or the hidden layer."""
+    def motion_hidden_layer(self) -> bool:
+        """Whether the motion decoder has a hidden layer (module docstring of modeling_haptic_lfd)."""
+        if self.motion_decoder is None:
+            return self.architecture == "template"
+        return self.motion_decoder == "hidden"
+
+    @property
+    def haptic_dropout_width(self) -> int:
+        """Width of the tensor the VAE decoder's dropout acts on: the hidden layer, or the latent."""
         return self.hidden_dim if self.architecture == "template" else self.latent_dim
+
+    @property
+    def motion_dropout_width(self) -> int:
+        """Width of the tensor the motion decoder's dropout acts on: the hidden layer, or the latent."""
+        return self.hidden_dim if self.motion_hidden_layer else self.latent_dim
 
     # The policy maps a whole exploration to a whole motion. hapticlog.train trains it on
     # episode-level arrays; lerobot-train's per-frame sampler gets the same sample from each

@@ -10,6 +10,9 @@ Two architectures (config.architecture, docs/policy.md):
     "linear":   encoder Linear(2400, 2L); decoders Dropout(z) -> Linear(L, out) -> activation
     "template": encoder Linear(2400, H) -> ReLU -> Linear(H, 2L);
                 decoders Linear(L, H) -> ReLU -> Dropout -> Linear(H, out) -> activation
+config.motion_decoder ("linear" or "hidden") gives the motion decoder the other shape: the
+"literal" preset is the template VAE with the paper's one-layer motion decoder
+(docs/preregistration2.md).
 
 This module is the only definition of the network and of its two losses. `forward` is what
 LeRobot's training loop calls and what hapticlog.train vmaps over K stacked models
@@ -173,10 +176,12 @@ class HapticLfdPolicy(PreTrainedPolicy):
                 nn.Linear(config.exploration_dim, hidden), nn.ReLU(), nn.Linear(hidden, 2 * latent)
             )
             self.haptic_decoder = _HiddenLayerDecoder(latent, hidden, config.exploration_dim)
-            self.motion_decoder = _HiddenLayerDecoder(latent, hidden, config.motion_dim)
         else:
             self.encoder = nn.Linear(config.exploration_dim, 2 * latent)
             self.haptic_decoder = nn.Linear(latent, config.exploration_dim)
+        if config.motion_hidden_layer:
+            self.motion_decoder = _HiddenLayerDecoder(latent, hidden, config.motion_dim)
+        else:
             self.motion_decoder = nn.Linear(latent, config.motion_dim)
         self.reset()
         if kwargs.get("dataset_meta") is not None:  # LeRobot's make_policy building a policy to train
@@ -333,7 +338,7 @@ class HapticLfdPolicy(PreTrainedPolicy):
         dec = self.motion_decoder
         if isinstance(dec, _HiddenLayerDecoder) and self.config.motion_output_activation == "sigmoid":
             keep = self._keep(z.new_empty(z.shape[0], self.config.hidden_dim), self.config.motion_decoder_dropout, u)
-            keep = torch.ones(z.shape[0], self.config.hidden_dim, dtype=z.dtype) if keep is None else keep
+            keep = torch.ones(z.shape[0], self.config.hidden_dim, dtype=z.dtype, device=z.device) if keep is None else keep
             h, o = dec.hidden, dec.out
             return _SigmoidMLPMSE.apply(z, h.weight, h.bias, o.weight, o.bias, target, keep)[0]
         if isinstance(dec, nn.Linear) and self.config.motion_output_activation == "identity":
