@@ -43,6 +43,19 @@ def _ray_settings() -> None:
     os.environ.setdefault("RAY_ENABLE_UV_RUN_RUNTIME_ENV", "0")
 
 
+TOKEN_FIX = (
+    "this machine needs the cluster's token: copy the head's ~/.ray/auth_token to ~/.ray/auth_token here, "
+    "or set RAY_AUTH_TOKEN_PATH to a copy (docs/scale.md, Token authentication)"
+)
+
+
+def _auth_reason(err: Exception) -> str:
+    """Ray's own reason (no token, a wrong one, an unreadable RAY_AUTH_TOKEN_PATH, a mode mismatch),
+    without the generic advice Ray appends to every such error: hapticlog's TOKEN_FIX replaces it."""
+    reason = str(err).splitlines()[0].partition(" To connect to a cluster")[0].strip()
+    return reason.removesuffix(".") or type(err).__name__
+
+
 def _run_block[T, R](fn: Callable[[T], R], items: list[T]) -> list[R]:
     return [fn(item) for item in items]
 
@@ -86,6 +99,8 @@ def ray_session(address: str) -> Iterator[None]:
         # log_to_driver=False: workers' output (PyBullet's banners) stays in the cluster's logs; a
         # failing task's error still comes back through ray.get.
         ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
+    except ray.exceptions.AuthenticationError as err:  # before ConnectionError, which it subclasses
+        raise HapticlogError(f"--ray {address}: {_auth_reason(err)}; {TOKEN_FIX}") from None
     except (ConnectionError, RuntimeError, ValueError) as err:
         raise HapticlogError(f"--ray {address}: {str(err).splitlines()[0]}") from None
     try:
