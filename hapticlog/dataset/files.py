@@ -163,7 +163,12 @@ def sibling_workspace(root: Path, what: str) -> Path:
     for the next state of one being committed."""
     import tempfile
 
-    return Path(tempfile.mkdtemp(prefix=f".{root.name}.", suffix=f".{what}", dir=root.parent))
+    path = Path(tempfile.mkdtemp(prefix=f".{root.name}.", suffix=f".{what}", dir=root.parent))
+    # mkdtemp makes it 0700; the dataset keeps the mode it has (or a new folder's, under the umask)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, root.stat().st_mode & 0o7777 if root.is_dir() else 0o777 & ~umask)
+    return path
 
 
 def remove_stale_workspaces(root: Path, holding_lock: bool) -> list[Path]:
