@@ -15,7 +15,7 @@ import pytest
 
 from hapticlog.errors import HapticlogError
 from hapticlog.study import statistics as st
-from hapticlog.study.cells import CELLS, GRID_CELLS, PRIMARY, get_cell
+from hapticlog.study.cells import CELLS, GRID_CELLS, PRIMARY, TEMPLATE, get_cell
 
 
 def test_holm_matches_the_step_down_procedure_by_hand():
@@ -91,11 +91,19 @@ def test_m_trend_recovers_a_known_slope():
 def test_named_configurations():
     assert len(GRID_CELLS) == 12
     assert {CELLS[n].sensor for n in GRID_CELLS} == {"none", "lab_grade", "low_cost"}
-    # 12 distinct settings, and the primary cell's are the primary cell, not a copy computed again
+    # 12 distinct settings (registration 1's grid), and the template cell's are the template cell,
+    # not a copy computed again
     settings = {(c.sensor, c.contact_variability, c.demonstrator_variability) for c in map(CELLS.get, GRID_CELLS)}
-    assert len(settings) == 12 and "primary" in GRID_CELLS
-    assert not any(n.startswith("grid-") and dataclasses.replace(CELLS[n], name="primary") == PRIMARY for n in CELLS)
-    assert PRIMARY.architecture == "template" and PRIMARY.replicates == 20 and PRIMARY.lfd_epochs == 10000
+    assert len(settings) == 12 and "template" in GRID_CELLS
+    assert not any(n.startswith("grid-") and dataclasses.replace(CELLS[n], name="template") == TEMPLATE for n in CELLS)
+    assert TEMPLATE.architecture == "template" and TEMPLATE.replicates == 20 and TEMPLATE.lfd_epochs == 10000
+    assert TEMPLATE.seed_base == 20261213 and TEMPLATE.registration == 1
+    # registration 2's primary: the literal decoder on fresh seeds, otherwise the template cell
+    assert PRIMARY.architecture == "literal" and PRIMARY.seed_base == 20261221 and PRIMARY.registration == 2
+    assert (
+        dataclasses.replace(PRIMARY, name="template", architecture="template", seed_base=20261213, registration=1)
+        == TEMPLATE
+    )
     assert CELLS["linear"].architecture == "linear" and CELLS["equal_steps"].pretrain_epochs_for(10) == 6400
     assert CELLS["equal_steps"].pretrain_epochs_for(1000) == 200
     with pytest.raises(HapticlogError, match="unknown configuration"):

@@ -141,7 +141,7 @@ def test_the_grid_estimate_counts_only_what_is_left(tmp_path):
         return res.stdout.splitlines()[0]
 
     before = grid_total()
-    rep = tmp_path / "primary" / "replicates"  # the grid's lab-grade, variability-on cell is the primary cell
+    rep = tmp_path / "template" / "replicates"  # the grid's lab-grade, variability-on cell is the template cell
     rep.mkdir(parents=True)
     for r in range(20):
         (rep / f"r{r:02d}.json").write_text(json.dumps(_record(r, 600.0)))

@@ -258,12 +258,14 @@ def _write_cell(cell: Cell, out: Path) -> None:
 
 
 def report_cell(cell: Cell, out: Path, records: list[dict], seconds: float) -> dict:
-    from hapticlog.study import lab_report
+    from hapticlog.study import failure_rule, lab_report
     from hapticlog.study.statistics import analyse
 
     if not records:
         raise HapticlogError(f"{out} holds no finished replicate to analyse")
     results = {"cell": cell.to_json(), **analyse(records, cell)}
+    # registration 2's rule for every cell (its primary verdict; beside registration 1's for the others)
+    results["rule2"] = failure_rule.analyse(records, cell)
     results["timing_s"] = {
         "this_run": round(seconds, 1),
         "per_replicate": [rec["timing_s"] for rec in records],
