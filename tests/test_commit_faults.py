@@ -70,13 +70,17 @@ def _stop_at(k: int) -> None:
     files._renameat2 = step(files._renameat2)
 
 
-def _run_stopped(root: Path, start: int, k: int) -> bool:
-    """Record in a child that stops at step k; True if it stopped, False if it finished first."""
+def _run_stopped(root: Path, start: int, k: int, action=None) -> bool:
+    """Record (or run `action()`) in a child that stops at step k; True if it stopped, False if it
+    finished first."""
     pid = os.fork()
     if pid == 0:  # the child: never returns into pytest
         try:
             _stop_at(k)
-            _record(root, start)
+            if action is None:
+                _record(root, start)
+            else:
+                action()
         except BaseException:
             os._exit(1)
         os._exit(0)
@@ -150,3 +154,38 @@ def test_a_stop_at_every_step_of_a_commit_leaves_a_consistent_dataset(tmp_path, 
         pytest.fail("the writer never finished")
     assert stops > 40  # both commits were stopped at each of their steps
     assert finished - {EPISODES} <= seen <= finished, f"stops left only {sorted(seen)} episodes"
+
+
+def test_a_stopped_merge_leaves_nothing_at_out_and_runs_again(tmp_path):
+    """`dataset merge` writes its output as one new dataset (one commit): stopped at any step, --out
+    does not exist (LeRobot would try the Hub for a folder holding only meta/) and the same merge
+    runs again; the sources are untouched."""
+    from hapticlog.dataset.edit import merge
+
+    sources = []
+    for j, eps in enumerate((EPS[:2], EPS[2:])):
+        sources.append(tmp_path / f"src{j}")
+        with HapticDatasetWriter.create(sources[-1], "exploration", commit_every=10) as writer:
+            for i, ep in enumerate(eps):
+                writer.add_episode(ep, random_sponge(0, 2 * j + i))
+    before = {p: p.read_bytes() for src in sources for p in sorted(src.rglob("*")) if p.is_file()}
+    stops, absent = 0, 0
+    for k in range(1, 1000):
+        out = tmp_path / f"k{k:03d}" / "merged"
+        out.parent.mkdir()
+        if not _run_stopped(out, 0, k, action=lambda out=out: merge(sources, out)):
+            break
+        stops += 1
+        if out.exists():  # stopped after its one commit (removing the old hidden folder): complete
+            assert _check_consistent(out, {EPISODES}, lerobot=False) == EPISODES
+        else:
+            absent += 1
+            if absent % 8 == 1:  # the same merge runs again, removing what the stop left
+                assert merge(sources, out) == EPISODES
+                assert _check_consistent(out, {EPISODES}) == EPISODES
+                assert _hidden_siblings(out) == []
+        shutil.rmtree(out.parent)
+    else:
+        pytest.fail("the merge never finished")
+    assert absent > 5 and stops > absent
+    assert before == {p: p.read_bytes() for src in sources for p in sorted(src.rglob("*")) if p.is_file()}
