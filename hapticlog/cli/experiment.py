@@ -26,8 +26,9 @@ def experiment(
         str,
         typer.Option(
             "--config",
-            help="primary (the pre-registered cell), linear, equal_steps, a grid-... cell, grid (all 12), "
-            "smoke (small), or previous (the one-simulator study).",
+            help="primary (registration 2's cell: the paper's one-layer motion decoder), template "
+            "(registration 1's primary), linear, equal_steps, a grid-... cell, grid (all 12), smoke (small), "
+            "or previous (the one-simulator study).",
         ),
     ] = "primary",
     out: Annotated[Path | None, typer.Option("--out", help="Output folder (default runs/<config>).")] = None,
@@ -188,27 +189,34 @@ def demo(
         int, typer.Option("--workers", min=1, help="Simulation processes (at most the CPU count).")
     ] = DEFAULT_WORKERS,
 ) -> None:
-    """The whole pipeline, small (about a minute): the README's main job.
+    """The registered study's primary design, small (about two minutes): the README's main job.
 
-    200 explorations, 12 demonstrations, one split (friction extrapolation), one seed, baseline
-    and pre-trained, playback, a Rerun recording and a results table."""
-    from hapticlog.study.config import ExperimentConfig
-    from hapticlog.study.pipeline import run_experiment
+    200 simulated explorations pre-train the encoder; on the lab bench, 12 demonstrations, one
+    split (friction extrapolation), one replicate: the pre-trained model, the baseline, the oracle,
+    the mean demonstration and the other controls, each played back, with their failures; a
+    results table and a Rerun recording of the force profiles."""
+    import numpy as np
 
-    cfg = ExperimentConfig(
-        out=out,
-        explore_episodes=200,
-        m_values=(200,),
-        seeds=(0,),
-        splits=("friction_extrapolation",),
-        workers=workers,
-        probe_episodes=100,
-        exploratory_actions=False,
-        rrd=out / "demo.rrd",
-    )
-    results = run_experiment(cfg)
-    _finish(results, out / "results", None)
-    typer.echo(f"Rerun recording of the generated vs demonstrated playback: {cfg.rrd} (open with: rerun {cfg.rrd})")
+    from hapticlog.study.cells import CELLS
+    from hapticlog.study.lab_report import demo_md
+    from hapticlog.study.runner import run_cell
+    from hapticlog.viz.comparison import write_force_profiles
+
+    cell = CELLS["demo"]
+    results = run_cell(cell, out, workers=workers, say=typer.echo)
+    if results is None:  # run_cell returns None only for a plan
+        raise HapticlogError("the demo ran nothing")
+    table = demo_md(results)
+    (out / "results" / "demo.md").write_text(table)
+    typer.echo("")
+    typer.echo(table)
+    rrd = out / "demo.rrd"
+    with np.load(out / "replicates" / "r00_profiles.npz") as npz:
+        profiles = {k: npz[k] for k in npz.files if k.count("/") == 2}
+    m_max = f"pretrained_{max(cell.m_values)}"
+    colors = {"reference": (0, 0, 0), m_max: (31, 119, 180), "baseline": (214, 39, 40), "mean_demo": (44, 160, 44)}
+    write_force_profiles(rrd, profiles, colors)
+    typer.echo(f"tables and figures in {out / 'results'}; Rerun recording of the force profiles: {rrd} (open with: rerun {rrd})")
 
 
 def _finish(results: dict, results_dir: Path, docs: Path | None) -> None:

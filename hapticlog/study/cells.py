@@ -131,6 +131,10 @@ CELLS: dict[str, Cell] = {
         splits=("friction_interpolation",),
     ),
 }
+# `hapticlog demo` (the README's main job): the primary design on one split, one replicate, M = 200
+CELLS["demo"] = dataclasses.replace(
+    PRIMARY, name="demo", replicates=1, m_values=(200,), pool_size=200, probe_explorations=20, splits=("friction_extrapolation",)
+)
 GRID_CELLS = tuple(GRID)  # the template cell among them
 
 

@@ -28,6 +28,135 @@ def _model_order(name: str) -> tuple[str, int]:
     return (stem, int(tail)) if stem and tail.isdigit() else (name, 0)
 
 
+def _registration(results: dict) -> int:
+    return int(results["cell"].get("registration", 1))
+
+
+def _fmt(x: float, spec: str = "+.2f") -> str:
+    return "n/a" if x is None or (isinstance(x, float) and np.isnan(x)) else format(x, spec)
+
+
+def rule2_md(results: dict) -> list[str]:
+    """Registration 2's analysis (docs/preregistration2.md): the positive control, failures, verdicts."""
+    r2 = results["rule2"]
+    models = _models(results)
+    splits = results["cell"]["splits"]
+    m_max = f"pretrained_{max(results['cell']['m_values'])}"
+    g = r2["positive_control"]["gate"]
+    primary = _registration(results) == 2
+    lines = [
+        f"## Registration 2's rule{' (the verdict of this cell)' if primary else ' (for comparison; not this cell' + chr(39) + 's verdict)'}",
+        "",
+        "Failures are their own endpoint; a force or motion comparison counts only in a split where both models "
+        f"complete at least {100 * r2['completion_threshold']:.0f} % of their playbacks, on the test sponges where "
+        "both completed (docs/preregistration2.md, section 3).",
+        "",
+        f"* **Positive control first** (oracle vs mean_demo, normal-force RMSE): **{'passes' if g['passed'] else 'fails'}**; "
+        f"the oracle is better in {', '.join(g['splits']) or 'no split'}"
+        + ("" if g["passed"] else ": the task as run cannot test the claim, so H1-H4 are not testable"),
+    ]
+    for key, title in (("h1_force", "H1 normal-force RMSE"), ("h2_z_motion", "H2 z-motion RMSE")):
+        v = r2[key]
+        attribution = v["h3"]["attribution"]
+        lines.append(
+            f"* **{title}** ({m_max} vs baseline): **{v['verdict']}**"
+            + (f" ({attribution})" if attribution else "")
+            + f"; interpretable in {', '.join(v['interpretable_splits']) or 'no split'}; "
+            f"significant in {', '.join(v['significant_splits']) or 'no split'}; "
+            f"the pre-trained model fails more often in {', '.join(v['splits_more_failures']) or 'no split'}"
+        )
+    for e in ("force_rmse", "z_rmse"):
+        t = r2["h4_trend"][e]
+        verdict = {True: "supported", False: "not supported", None: "not testable"}[t["supported"]]
+        lines.append(
+            f"* **H4 trend** ({TITLES[e]}, cases where every M completed; {t['replicates_with_complete_cases']} "
+            f"replicates): slope {_fmt(t['mean'], '+.3f')} {UNITS[e]}/decade [{_fmt(t['ci'][0], '+.3f')}, "
+            f"{_fmt(t['ci'][1], '+.3f')}]: {verdict}; failure rate by M "
+            + ", ".join(f"{x:.2f}" for x in t["failure_rate_by_m"])
+        )
+    lines += [
+        "",
+        "### Positive control and H1, per split (normal-force RMSE; d = E_B - E_A on complete pairs, positive: A better)",
+        "",
+        "| A vs B | split | completed A / B | interpretable | replicates | mean d (N) | CI (Holm level) | p (Holm) | failure diff B - A [CI] | A fails more |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    pairs = (
+        ("oracle vs mean_demo", r2["positive_control"]["force_rmse"]),
+        (f"{m_max} vs baseline", r2["comparisons"][f"force_rmse:{m_max}_vs_baseline"]),
+        (f"{m_max} vs random_encoder", r2["comparisons"][f"force_rmse:{m_max}_vs_random_encoder"]),
+        (f"{m_max} vs mean_demo", r2["comparisons"][f"force_rmse:{m_max}_vs_mean_demo"]),
+    )
+    for name, per in pairs:
+        for split in splits:
+            r = per[split]
+            f = r["failure_diff"]
+            lines.append(
+                f"| {name} | {split} | {r['completed_a']:.2f} / {r['completed_b']:.2f} | {'yes' if r['interpretable'] else 'no'} "
+                f"| {r['n']} | {_fmt(r['mean'])} | [{_fmt(r['ci'][0])}, {_fmt(r['ci'][1])}] | {r['p_holm']:.4f} "
+                f"| {_fmt(f['mean'])} [{_fmt(f['ci'][0])}, {_fmt(f['ci'][1])}] | {'yes' if r['a_fails_more'] else 'no'} |"
+            )
+    lines += ["", "### Completed playbacks only: mean endpoint (replicates with any) and failures", ""]
+    for split in splits:
+        lines += [
+            f"**{split}**",
+            "",
+            "| model | normal-force RMSE (N) | z-motion RMSE (mm) | failures |",
+            "| --- | --- | --- | --- |",
+        ]
+        for m in models:
+            row = r2["summary"][m][split]
+            cells = [
+                f"{_fmt(row[e]['mean'], '.2f')} [{_fmt(row[e]['ci'][0], '.2f')}, {_fmt(row[e]['ci'][1], '.2f')}]"
+                for e in ("force_rmse", "z_rmse")
+            ]
+            lines.append(f"| {m} | " + " | ".join(cells) + f" | {row['failures']}/{row['cases']} |")
+        lines.append("")
+    return lines
+
+
+DEMO_MODELS = ("mean_demo", "demonstration", "oracle", "baseline", "random_encoder", "pca5")
+
+
+def demo_md(results: dict) -> str:
+    """`hapticlog demo`'s table: per split, the pre-trained model, the baseline, the controls and
+    their failures, completed playbacks only (registration 2's reading), with how to read it."""
+    r2 = results["rule2"]
+    m_max = f"pretrained_{max(results['cell']['m_values'])}"
+    lines = []
+    for split in results["cell"]["splits"]:
+        lines += [
+            f"{split}, {results['replicates']} replicate(s): normal-force RMSE of the playback against the "
+            "demonstration on each test sponge (N), over completed playbacks only",
+            "",
+            "| model | what it is | normal-force RMSE (N) | z-motion RMSE (mm) | failed playbacks |",
+            "| --- | --- | --- | --- | --- |",
+        ]
+        roles = {
+            m_max: "pre-trained encoder (frozen) + motion decoder: the method",
+            "baseline": "encoder + decoder trained on the demonstrations only (the paper's baseline)",
+            "oracle": "the true sponge properties instead of an encoder: the positive control",
+            "mean_demo": "the mean training demonstration, whatever the sponge",
+            "random_encoder": "an untrained encoder (frozen) + decoder",
+            "pca5": "PCA-5 of the explorations + decoder",
+            "demonstration": "the test sponge's own demonstration, played back: the floor",
+        }
+        for m in (m_max, *DEMO_MODELS):
+            row = r2["summary"][m][split]
+            lines.append(
+                f"| {m} | {roles[m]} | {_fmt(row['force_rmse']['mean'], '.1f')} | {_fmt(row['z_rmse']['mean'], '.1f')} "
+                f"| {row['failures']} of {row['cases']} |"
+            )
+        lines.append("")
+    lines += [
+        "How to read it: the oracle should beat the mean demonstration (otherwise the task does not depend on the",
+        "sponge enough to test anything); then the pre-trained model is compared with the baseline. A failed",
+        "playback (refused by the replay plan check) has no RMSE and is counted, not averaged in. One replicate",
+        "decides nothing: the registered study (`./hl experiment`, docs/results.md) runs 20 on four splits.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
 def tables_md(results: dict) -> str:
     models = _models(results)
     s = results["summary"]
@@ -37,6 +166,12 @@ def tables_md(results: dict) -> str:
     if planned > R:
         lines += [
             f"**Provisional**: {R} of the {planned} replicates the design asks for (pre-registration, Amendment 1).",
+            "",
+        ]
+    if "rule2" in results and _registration(results) == 2:
+        lines += [
+            *rule2_md(results),
+            "## Registration 1's rule (failures imputed at the split's worst value), for comparison",
             "",
         ]
     dep = results["task_depends_on_sponge"]
@@ -103,6 +238,8 @@ def tables_md(results: dict) -> str:
     for name in sorted(per[0], key=_model_order):
         vals = np.array([rec[name] for rec in per if name in rec])
         lines.append(f"| {name} | {vals[:, 0].mean():.3f} | {vals[:, 1].mean():.3f} |")
+    if "rule2" in results and _registration(results) != 2:
+        lines += ["", *rule2_md(results)]
     return "\n".join(lines) + "\n"
 
 
@@ -127,15 +264,17 @@ def _endpoints_png(results: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     models = _models(results)
-    s = results["summary"]
+    rule2 = "rule2" in results and _registration(results) == 2
+    s = results["rule2"]["summary"] if rule2 else results["summary"]
     splits = results["cell"]["splits"]
     fig, axes = plt.subplots(2, len(splits), figsize=(4.5 * len(splits), 8), sharey=True, squeeze=False)
     for row, e in enumerate(("force_rmse", "z_rmse")):
         for col, split in enumerate(splits):
             ax = axes[row, col]
-            mean = [s[m][split][e]["mean"] for m in models]
-            lo = [s[m][split][e]["mean"] - s[m][split][e]["ci"][0] for m in models]
-            hi = [s[m][split][e]["ci"][1] - s[m][split][e]["mean"] for m in models]
+            mean = np.array([s[m][split][e]["mean"] for m in models], dtype=float)
+            lo = np.nan_to_num(mean - np.array([s[m][split][e]["ci"][0] for m in models], dtype=float))
+            hi = np.nan_to_num(np.array([s[m][split][e]["ci"][1] for m in models], dtype=float) - mean)
+            mean = np.nan_to_num(mean)  # no completed playback: no bar (its failures are in failures.png)
             y = np.arange(len(models))
             colors = ["C3" if s[m][split]["failure_rate"] > 0 else "C0" for m in models]
             ax.barh(y, mean, xerr=[lo, hi], color=colors, alpha=0.8)
@@ -146,8 +285,8 @@ def _endpoints_png(results: dict, path: Path) -> None:
             ax.set_title(f"{split}\n{TITLES[e]} ({UNITS[e]})", fontsize=9)
     axes[0, 0].legend(fontsize=7)
     fig.suptitle(
-        f"{results['cell']['name']}: mean over {results['replicates']} replicates, 95% bootstrap CI; "
-        "red: some playbacks failed (imputed worst)"
+        f"{results['cell']['name']}: mean over {results['replicates']} replicates, 95% bootstrap CI; red: some playbacks failed "
+        + ("(completed playbacks only)" if rule2 else "(imputed worst)")
     )
     fig.tight_layout()
     fig.savefig(path, dpi=90)

@@ -125,3 +125,16 @@ def log_comparison(
     )
     rec.log(f"{prefix}/summary", rr.AnyValues(drop_untyped_nones=True, **metrics), static=True)
     return metrics
+
+
+def write_force_profiles(rrd_path, profiles: dict[str, np.ndarray], colors: dict[str, tuple[int, int, int]]) -> None:
+    """One .rrd of normal-force profiles, `profiles["split/model/sponge"]` each an (n,) fz series at
+    100 Hz, drawn as `profiles/<split>/<sponge>/<model>` (the study's replicate-0 profiles)."""
+    from hapticlog.viz.stream import finish, make_recording
+
+    rec = make_recording("hapticlog_demo", rrd_path=rrd_path)
+    for key, fz in sorted(profiles.items()):
+        split, model, sponge = key.split("/")
+        color = colors.get(model, (150, 150, 150))
+        log_series(rec, f"profiles/{split}/{sponge}/{model}", fz, time_indexes(len(fz)), name=model, color=color)
+    finish(rec)
