@@ -32,6 +32,14 @@ STIFFNESS_LEVELS = (100.0, 200.0, 400.0, 800.0)
 LATERAL_FRICTION_LEVELS = (0.4, 1.2, 3.6)
 SPINNING_PER_LATERAL = 0.25
 
+# Each grid name's values: a name from this table belongs to those values only (Sponge refuses a
+# custom sponge under a grid name, which training, merging and replaying would take for the grid's).
+GRID_VALUES: dict[str, tuple[float, float, float]] = {
+    f"k{ki}-f{fi}": (k, mu, mu * SPINNING_PER_LATERAL)
+    for ki, k in enumerate(STIFFNESS_LEVELS, start=1)
+    for fi, mu in enumerate(LATERAL_FRICTION_LEVELS, start=1)
+}
+
 
 @dataclasses.dataclass(frozen=True)
 class Sponge:
@@ -42,6 +50,14 @@ class Sponge:
 
     def __post_init__(self) -> None:
         check_sponge_values(self.stiffness, self.lateral_friction, self.spinning_friction)
+        grid = GRID_VALUES.get(self.name) if self.name is not None else None
+        if grid is not None and self.values != grid:
+            k, mu, spin = grid
+            raise ValueError(
+                f"sponge name {self.name!r} belongs to the grid sponge k={k:g}:mu={mu:g}:spin={spin:g}, not to "
+                f"k={self.stiffness:g}:mu={self.lateral_friction:g}:spin={self.spinning_friction:g}; "
+                "give a custom sponge a name that is not a grid name"
+            )
 
     @property
     def values(self) -> tuple[float, float, float]:
@@ -99,16 +115,7 @@ def check_sponge_values(stiffness: float, lateral_friction: float, spinning_fric
             raise ValueError(f"sponge {label}={value} is outside the supported range [{lo}, {hi}]")
 
 
-def _make_grid() -> dict[str, Sponge]:
-    grid = {}
-    for ki, k in enumerate(STIFFNESS_LEVELS, start=1):
-        for fi, mu in enumerate(LATERAL_FRICTION_LEVELS, start=1):
-            name = f"k{ki}-f{fi}"
-            grid[name] = Sponge(k, mu, mu * SPINNING_PER_LATERAL, name=name)
-    return grid
-
-
-GRID: dict[str, Sponge] = _make_grid()
+GRID: dict[str, Sponge] = {name: Sponge(*values, name=name) for name, values in GRID_VALUES.items()}
 
 
 def random_sponge(seed: int, index: int) -> Sponge:

@@ -55,8 +55,8 @@ def test_a_sponge_listed_twice_is_refused(tmp_path):
         parse_sponges("k1-f1,k2-f2,k1-f1")
     with pytest.raises(HapticlogError, match="listed twice"):
         parse_sponges("k=300:mu=1.5, k=300:mu=1.5")
-    with pytest.raises(HapticlogError, match="'k1-f1' is listed twice"):  # a custom sponge named like a grid one
-        parse_sponges("k1-f1,k=90:mu=1:name=k1-f1")
+    with pytest.raises(HapticlogError, match="'k1-f1' is listed twice"):  # the grid sponge by its values and name
+        parse_sponges("k1-f1,k=100:mu=0.4:name=k1-f1")
     assert [s.name for s in parse_sponges("k1-f1,k1-f2")] == ["k1-f1", "k1-f2"]
     # train lfd would count the one k1-f1 demonstration twice; record demo would record it twice
     refused(

@@ -155,9 +155,9 @@ def import_mcap(
         sensor_to_tool=sensor_to_tool,
     )
     if the_sponge is None:
-        if result.sponge is None:
+        the_sponge = result.bag_sponge()
+        if the_sponge is None:
             raise HapticlogError(f"{file} names no sponge (no hapticlog metadata): pass --sponge")
-        the_sponge = result.sponge
     for note in result.notes:
         typer.echo(f"note: {note}", err=True)
     recording = {"source": "mcap", **{k: v for k, v in result.meta.items() if k.endswith("_topic")}}

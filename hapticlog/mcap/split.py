@@ -50,7 +50,13 @@ class BagImport:
     kind: str  # "exploration" or "demo"
     notes: list[str]
     meta: dict  # where the frames came from (file, topics, frames, grid start, split)
-    sponge: Sponge | None = None  # the label `export mcap` wrote into the bag's metadata, if any
+    metadata: dict[str, dict[str, str]] = dataclasses.field(default_factory=dict)  # the bag's MCAP metadata
+    path: str | Path = ""
+
+    def bag_sponge(self) -> Sponge | None:
+        """The label `export mcap` wrote into the bag's metadata, if any; read only when asked for,
+        so a bag whose label is refused still imports with --sponge."""
+        return bag_sponge(self.metadata, self.path)
 
 
 def bag_sponge(metadata: dict[str, dict[str, str]], path: str | Path) -> Sponge | None:
@@ -238,7 +244,7 @@ def convert_bag(
         **split,
     }
     notes = raw.notes + frame_notes + res.notes + layout_notes + split_notes
-    return BagImport(episode, kind, notes, meta, bag_sponge(raw.metadata, path))
+    return BagImport(episode, kind, notes, meta, raw.metadata, path)
 
 
 METADATA_RULE = "bag's hapticlog metadata"
