@@ -72,6 +72,12 @@ def experiment(
     from hapticlog.record.recorder import check_workers
 
     check_workers(workers)
+    if docs is not None:
+        from hapticlog.dataset.files import refuse_inside_dataset
+
+        if docs.exists() and not docs.is_dir():
+            raise HapticlogError(f"--docs {docs} is a file, not a folder")
+        refuse_inside_dataset(docs / "results.json", "the results --docs")  # docs itself may not be a dataset
     previous_flags = {
         "--explore": explore,
         "--demos": demos,
@@ -101,8 +107,6 @@ def experiment(
             lfd_epochs,
         )
         return
-    if docs is not None and docs.exists() and not docs.is_dir():
-        raise HapticlogError(f"--docs {docs} is a file, not a folder")
     given = [k for k, v in previous_flags.items() if v is not None]
     if given:
         raise HapticlogError(f"{given[0]} belongs to --config previous (the one-simulator study), not to {config!r}")
@@ -111,6 +115,10 @@ def experiment(
 
     names = list(GRID_CELLS) if config == "grid" else [config]
     cells = [get_cell(n) for n in names]
+    if config == "grid" and out is not None:  # one folder per cell in it, each checked by run_cell
+        from hapticlog.outputs import check_run_folder
+
+        check_run_folder(out, [cell.name for cell in cells])
 
     def where_of(cell) -> Path:
         return (out or Path("runs")) / cell.name if config == "grid" or out is None else out

@@ -103,6 +103,10 @@ def replay(
         raise HapticlogError("--policy needs --sponge NAME (a grid name like k2-f2, or k=..:mu=..)")
     if dataset is not None and sponge is not None:
         raise HapticlogError("--sponge goes with --policy; a --dataset episode brings its own sponge")
+    if record_root is not None:  # the writer refuses it too, but only after the arm has played
+        from hapticlog.dataset.files import refuse_inside_dataset
+
+        refuse_inside_dataset(record_root, "the replay dataset --record-root")
     if rrd is not None or rerun:
         from hapticlog.viz.stream import check_rrd_path, check_viewer_can_spawn, finish
 

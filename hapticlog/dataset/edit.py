@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections import Counter
 from pathlib import Path
 
-from hapticlog.dataset.files import a_dataset, refuse_inside_dataset
+from hapticlog.dataset.files import a_dataset
 from hapticlog.dataset.reader import HapticDataset
 from hapticlog.errors import HapticlogError
 from hapticlog.sponges import Sponge
@@ -30,7 +30,6 @@ _OWN_KEYS = ("merged_from", "selected_from", "episodes")
 def _write(out: Path, kind: str, picked: list[tuple[HapticDataset, int]], recording: dict) -> int:
     from hapticlog.dataset.writer import HapticDatasetWriter
 
-    refuse_inside_dataset(out, "the new dataset")  # the sources are only read: never write among their files
     with HapticDatasetWriter.create(
         out, kind, recording=recording, commit_every=max(1, len(picked)), flag="--out"
     ) as writer:

@@ -35,7 +35,9 @@ FORMAT_VERSION = 1
 
 def refuse_inside_dataset(path: str | Path, what: str) -> None:
     """Refuse (one line) an output file `what` at `path` inside a dataset folder (one with
-    meta/info.json), symlinks resolved: no output of hapticlog's may land among a dataset's files."""
+    meta/info.json), symlinks resolved: no output of hapticlog's may land among a dataset's files.
+    Called for every output: new datasets (the writer), checkpoint folders, bags, Rerun recordings
+    and a study's folders (hapticlog.outputs)."""
     parent = Path(path).resolve().parent
     for folder in (parent, *parent.parents):
         if (folder / "meta" / "info.json").is_file():

@@ -48,6 +48,7 @@ from hapticlog.dataset.files import (
     chunk_file,
     fsync_dir,
     read_json,
+    refuse_inside_dataset,
     write_info,
     write_parquet_atomically,
     write_stats,
@@ -129,6 +130,7 @@ class HapticDatasetWriter:
             raise HapticlogError(
                 f"{root} already exists and is not empty; choose a new {flag} (nothing in it was touched)"
             )
+        refuse_inside_dataset(root, f"the new dataset {flag}")  # never among another dataset's files
         # Built under a temporary name, locked, then renamed into place: a crash never leaves a
         # half-made dataset at `root`, and of two processes creating it at once one gets it and
         # the other is told (the rename fails on a non-empty directory). The metadata is what

@@ -101,7 +101,11 @@ def run_experiment(cfg: ExperimentConfig) -> dict:
     from hapticlog.train.api import pretrain_batched, train_lfd_batched
     from lerobot_policy_haptic_lfd import HapticLfdConfig
 
+    from hapticlog.outputs import check_run_folder
+
     out = cfg.out
+    own = {"data", "models", "results"} | ({cfg.rrd.name} if cfg.rrd is not None and cfg.rrd.parent == out else set())
+    check_run_folder(out, own)  # before anything is made: not inside a dataset, nothing of another run's
     out.mkdir(parents=True, exist_ok=True)
     timer = Timer()
     t_start = time.perf_counter()

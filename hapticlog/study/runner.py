@@ -32,6 +32,10 @@ SECONDS_PER_STEP2_MODEL_EPOCH = {"template": 1.25e-3, "linear": 0.43e-3}
 SECONDS_PER_STEP1_SAMPLE_EPOCH = {"template": 1.5e-4, "linear": 0.6e-4}
 
 
+# What a cell's --out holds: its configuration, finished replicates, report and sim pool (data/pool).
+CELL_OUTPUTS = ("cell.json", "replicates", "results", "data")
+
+
 def counts(cell: Cell) -> dict[str, int]:
     """What one replicate does."""
     tests = sum(len(split_sponges(s)[1]) for s in cell.splits)
@@ -222,10 +226,11 @@ def _collect(results, out: Path, done: dict, todo: list[int], say, t0: float, pa
 def _check_out(cell: Cell, out: Path, ray: str | None) -> None:
     """Everything about --out (and --ray) that can be refused before any work, --plan included:
     a file where the folder should be, a folder holding another configuration's replicates, a Ray
-    address where no cluster answers. Reads only."""
-    for p in (out, *out.parents):
-        if p.exists() and not p.is_dir():
-            raise HapticlogError(f"--out {out}: {p} is a file, not a folder")
+    address where no cluster answers, a folder inside a dataset or holding files a cell does not
+    write (hapticlog.outputs). Reads only."""
+    from hapticlog.outputs import check_run_folder
+
+    check_run_folder(out, CELL_OUTPUTS)
     path = out / "cell.json"
     if path.is_file():
         try:

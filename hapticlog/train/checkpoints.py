@@ -19,6 +19,7 @@ import numpy as np
 from hapticlog.dataset.files import (
     fsync_dir as _fsync,  # opens read-only and fsyncs: files too
 )
+from hapticlog.dataset.files import refuse_inside_dataset
 from hapticlog.errors import HapticlogError
 
 if TYPE_CHECKING:
@@ -111,6 +112,7 @@ def check_output_folder(out_dir: str | Path, overwrite: bool) -> Path:
     (without overwrite) an existing checkpoint; create its parent. Called before training and
     again just before the new checkpoint is moved into place."""
     out = Path(out_dir)
+    refuse_inside_dataset(out, "the checkpoint --out")
     if out.exists() and not out.is_dir():
         raise HapticlogError(f"--out {out} is an existing file, not a checkpoint folder")
     if out.is_dir() and any(out.iterdir()):
