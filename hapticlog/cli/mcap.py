@@ -115,6 +115,10 @@ def import_mcap(
 
     if no_command_topic and command_topic is not None:
         raise HapticlogError("give either --command-topic or --no-command-topic, not both")
+    if command_topic is not None:  # "" would mean none: that is --no-command-topic
+        from hapticlog.mcap.names import check_topic_name
+
+        check_topic_name(command_topic, "--command-topic")
     from hapticlog.mcap.split import convert_bag
 
     if kind not in KINDS:

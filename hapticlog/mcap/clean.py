@@ -1,12 +1,15 @@
-"""Cleaning one topic's records into a `Stream`: stamps (or log times), sorted, duplicates\naveraged, frame_ids, clock steps back and implausible values refused; gaps checked.\n\n* Topics: a `geometry_msgs/msg/WrenchStamped` wrench topic, a `geometry_msgs/msg/PoseStamped`
+"""Cleaning one topic's records into a `Stream`: stamps (or log times), sorted, repeats dropped and\nconflicting duplicates refused, frame_ids, clock steps back and implausible values refused; gaps checked.\n\n* Topics: a `geometry_msgs/msg/WrenchStamped` wrench topic, a `geometry_msgs/msg/PoseStamped`
   measured end-effector pose topic, optionally a `PoseStamped` commanded pose topic and the
   `std_msgs/msg/String` phase topic that `episode_to_bag` writes. CDR messages with `ros2msg`
   schemas, as `ros2 bag record` writes them. The pose's orientation only turns a sensor-frame
   wrench into world axes (hapticlog.mcap.frames); the datasets hold xyz.
 * Time base: `header.stamp`. If every stamp of a topic is zero, that topic falls back to the
   bag's log time (and a note says so); a topic with only *some* zero stamps is refused.
-  Messages are sorted by stamp (stable sort; a note counts those that were out of order);
-  messages with identical stamps are averaged.
+  Messages are sorted by stamp (stable sort; a note counts those that were out of order); a
+  message repeating an earlier one (same stamp, same values) is dropped, two with the same stamp
+  and different values are refused.
+* Names: each topic's frame_id must be a valid ROS 2 frame id (hapticlog.mcap.names); pose
+  orientations must be unit quaternions.
 
 Every bad input raises `HapticlogError` with one sentence naming the problem (docs/mcap.md).\n"""
 
@@ -18,7 +21,8 @@ import numpy as np
 
 from hapticlog.errors import HapticlogError
 from hapticlog.mcap.decode import FlatMessage, stamp_ns
-from hapticlog.mcap.messages import MAX_STEP_BACK_NS
+from hapticlog.mcap.messages import MAX_STEP_BACK_NS, QUATERNION_TOLERANCE
+from hapticlog.mcap.names import check_frame_id
 
 # -- reading ------------------------------------------------------------------------------------
 
@@ -83,6 +87,7 @@ def make_stream(topic: str, rows: list, values_of, width: int, notes: list[str],
     frames = sorted({m.frame_id if isinstance(m, FlatMessage) else m.header.frame_id for _, m in rows})
     if len(frames) > 1:
         raise HapticlogError(f"topic {topic} changes frame_id within the bag ({', '.join(map(repr, frames))})")
+    check_frame_id(frames[0], f"the header.frame_id of topic {topic}")
     values: np.ndarray = np.array([values_of(m) for _, m in rows], dtype=np.float64).reshape(len(rows), width)
     bad = ~np.isfinite(values).all(axis=1)
     if bad.any():
@@ -108,14 +113,43 @@ def make_stream(topic: str, rows: list, values_of, width: int, notes: list[str],
         order = np.argsort(t, kind="stable")
         t, values = t[order], values[order]
         notes.append(f"{backwards} messages on {topic} were out of {source} order and were sorted")
-    uniq, inverse, counts = np.unique(t, return_inverse=True, return_counts=True)
+    uniq, first, inverse = np.unique(t, return_index=True, return_inverse=True)
     if len(uniq) < len(t):
-        merged = np.zeros((len(uniq), width))
-        np.add.at(merged, inverse, values)
-        values = merged / counts[:, None]
-        notes.append(f"{len(t) - len(uniq)} messages on {topic} repeated an earlier {source} and were averaged with it")
-        t = uniq
+        # The same message recorded twice (two recorders, a replayed bag) is one message; two
+        # different readings under one stamp are two publishers or a clock too coarse for the
+        # rate, and no value of theirs is the one at that instant: refused, not averaged.
+        conflict = np.flatnonzero((values != values[first][inverse]).any(axis=1))
+        if len(conflict):
+            j = int(conflict[0])
+            earlier = values[first[inverse[j]]]
+            raise HapticlogError(
+                f"topic {topic} has two messages at {source} {int(t[j])} ns with different values "
+                f"({_shown(earlier)} and {_shown(values[j])}); hapticlog refuses to average them (two publishers "
+                "on one topic, or a clock too coarse for the rate?)"
+            )
+        notes.append(
+            f"{len(t) - len(uniq)} messages on {topic} repeated an earlier one (same {source}, same values) and were dropped"
+        )
+        t, values = uniq, values[first]
     return Stream(topic, frames[0], t, values, source)
+
+
+def _shown(row: np.ndarray) -> str:
+    return "[" + ", ".join(f"{float(v):.6g}" for v in row) + "]"
+
+
+def refuse_non_unit_quaternions(orientation: Stream) -> None:
+    """Refuse a PoseStamped topic with an orientation whose norm is outside 1 +- QUATERNION_TOLERANCE
+    (an all-zero quaternion, an unnormalised one), naming the first such message."""
+    norms = np.linalg.norm(orientation.values, axis=1)
+    bad = np.flatnonzero(np.abs(norms - 1.0) > QUATERNION_TOLERANCE)
+    if len(bad):
+        j = int(bad[0])
+        raise HapticlogError(
+            f"topic {orientation.topic} has {len(bad)} orientations that are not unit quaternions (the first "
+            f"{_shown(orientation.values[j])}, norm {norms[j]:.4g}, at {orientation.time_source} "
+            f"{int(orientation.t_ns[j])} ns); hapticlog refuses norms outside 1 +- {QUATERNION_TOLERANCE:g}"
+        )
 
 
 def check_gaps(stream: Stream, t0: int, t1: int, max_gap_ns: int) -> None:

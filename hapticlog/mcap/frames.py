@@ -24,6 +24,7 @@ import dataclasses
 import numpy as np
 
 from hapticlog.errors import HapticlogError
+from hapticlog.mcap.messages import QUATERNION_TOLERANCE
 
 SENSOR_TO_TOOL_FLAG = "--sensor-to-tool"
 
@@ -45,7 +46,7 @@ class Mount:
 def unit_quaternion(q, what: str) -> tuple[float, float, float, float]:
     q = np.asarray(q, dtype=float)
     norm = float(np.linalg.norm(q))
-    if not np.isfinite(q).all() or abs(norm - 1.0) > 1e-3:
+    if not np.isfinite(q).all() or abs(norm - 1.0) > QUATERNION_TOLERANCE:
         raise HapticlogError(f"{what} quaternion {q.tolist()} is not a unit quaternion (norm {norm:.4g})")
     x, y, z, w = (q / norm).tolist()
     return x, y, z, w
@@ -88,7 +89,7 @@ def wrench_to_world(
     from scipy.spatial.transform import Rotation, Slerp
 
     norms = np.linalg.norm(pose_quat, axis=1)
-    bad = np.flatnonzero(np.abs(norms - 1.0) > 1e-3)
+    bad = np.flatnonzero(np.abs(norms - 1.0) > QUATERNION_TOLERANCE)
     if len(bad):
         raise HapticlogError(
             f"the pose orientation at {int(pose_t_ns[bad[0]])} ns is not a unit quaternion ({pose_quat[bad[0]].tolist()}), "

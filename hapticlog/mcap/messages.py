@@ -21,6 +21,9 @@ MAX_POSITION_M = 10.0
 # dataset's dtype), so a refused value can never have become inf. See docs/mcap.md.
 MAX_FORCE_N = 10_000.0
 MAX_TORQUE_NM = 1_000.0
+# How far from 1 a quaternion's norm may be (float32 round trips, 4-digit printouts) before it is
+# refused as not a rotation (an all-zero or unnormalised orientation).
+QUATERNION_TOLERANCE = 1e-3
 # A message stamped more than this before one that arrived earlier on its topic: a clock step.
 MAX_STEP_BACK_NS = FRAME_NS
 # ROS 2 builtin_interfaces/Time holds the seconds in an int32: the last representable stamp.

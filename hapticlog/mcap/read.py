@@ -9,7 +9,7 @@ from hapticlog.episode import (
     PHASES,
 )
 from hapticlog.errors import HapticlogError
-from hapticlog.mcap.clean import RawStreams, make_stream, refuse_above
+from hapticlog.mcap.clean import RawStreams, make_stream, refuse_above, refuse_non_unit_quaternions
 from hapticlog.mcap.decode import FAST_FLOATS, FlatMessage, fast_decode
 from hapticlog.mcap.messages import (
     MAX_FORCE_N,
@@ -20,6 +20,7 @@ from hapticlog.mcap.messages import (
     TF_TYPE,
     WRENCH_TYPE,
 )
+from hapticlog.mcap.names import check_topic_name
 from hapticlog.mcap.ros_topics import (
     DEFAULT_COMMAND_TOPIC,
     DEFAULT_POSE_TOPIC,
@@ -119,6 +120,12 @@ def read_bag(
     from mcap_ros2.decoder import DecoderFactory
 
     path = Path(path)
+    check_topic_name(wrench_topic, "--wrench-topic")
+    check_topic_name(pose_topic, "--pose-topic")
+    if command_topic:  # None: the default when the bag has it; "" (NO_COMMAND_TOPIC): none
+        check_topic_name(command_topic, "--command-topic")
+    if phase_topic is not None:
+        check_topic_name(phase_topic, "--phase-topic")
     notes: list[str] = []
     schemas: dict = {}
     channels: dict = {}
@@ -234,6 +241,7 @@ def read_bag(
     pose = make_stream(pose_topic, rows[pose_topic], pose_values, 3, notes, recovered)
     # the tool orientation, for a wrench in a sensor frame (hapticlog.mcap.frames); notes said once
     orientation = make_stream(pose_topic, rows[pose_topic], orientation_values, 4, [], recovered)
+    refuse_non_unit_quaternions(orientation)
     transforms = [
         (
             str(tf.header.frame_id),
@@ -244,9 +252,10 @@ def read_bag(
         for _, m in rows.get(TF_STATIC_TOPIC, [])
         for tf in m.transforms
     ]
-    command = (
-        make_stream(command_topic, rows[command_topic], pose_values, 3, notes, recovered) if command_topic else None
-    )
+    command = None
+    if command_topic:
+        command = make_stream(command_topic, rows[command_topic], pose_values, 3, notes, recovered)
+        refuse_non_unit_quaternions(make_stream(command_topic, rows[command_topic], orientation_values, 4, []))
     refuse_above(
         wrench,
         slice(0, 3),

@@ -26,6 +26,7 @@ from hapticlog.mcap.messages import (
     WRENCH_MSGDEF,
     WRENCH_TYPE,
 )
+from hapticlog.mcap.names import check_frame_id, check_topic_name
 from hapticlog.mcap.ros_topics import (
     DEFAULT_COMMAND_TOPIC,
     DEFAULT_FRAME_ID,
@@ -130,6 +131,12 @@ def episode_to_bag(
         raise HapticlogError(f"{path} already exists; choose another --out (nothing was written)")
     if not path.parent.exists():
         raise HapticlogError(f"the directory {path.parent} does not exist")
+    for topic, flag in ((wrench_topic, "--wrench-topic"), (pose_topic, "--pose-topic")):
+        check_topic_name(topic, flag)
+    for topic, flag in ((command_topic, "--command-topic"), (phase_topic, "the phase topic")):
+        if topic is not None:  # None: not written
+            check_topic_name(topic, flag)
+    check_frame_id(frame_id, "--frame-id")
     topics = [t for t in (wrench_topic, pose_topic, command_topic, phase_topic) if t]
     if len(set(topics)) != len(topics):
         raise HapticlogError(f"topics must be distinct, got {', '.join(topics)}")
