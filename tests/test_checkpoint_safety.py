@@ -396,3 +396,38 @@ def test_tampered_checkpoint_one_line_through_the_cli(setup, tmp_path, name, com
     code, lines = _run(*args, cwd=tmp_path)
     assert code == 2 and len(lines) == 1 and lines[0].startswith("hapticlog: error: "), lines
     assert not (tmp_path / "out").exists()
+
+
+# ------------------------------------------------------------------------------------------------
+# issue 22 item 4: a checkpoint file that is a symlink out of its folder is not followed
+# ------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["model.safetensors", "config.json", PRE, POST, PRE_STATE])
+def test_a_checkpoint_file_linking_outside_its_folder_is_refused(setup, tmp_path, name):
+    """The link points at a real copy of the same file, so following it would load: the refusal is
+    about where the file lives, not what it holds."""
+    from hapticlog.train.checkpoints import load_checkpoint
+
+    d = _copy(setup["lfd"], tmp_path / "lfd")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    shutil.move(d / name, elsewhere / name)
+    (d / name).symlink_to(elsewhere / name)
+    with pytest.raises(HapticlogError) as err:
+        load_checkpoint(d)
+    message = str(err.value)
+    assert "\n" not in message
+    assert f"{d / name} is a symlink to {elsewhere / name}, outside the checkpoint folder {d}" in message
+    code, lines = _run(
+        "replay", "--policy", d, "--sponge", "k2-f2", "--reference", setup["demo"], "--dry-run", cwd=tmp_path
+    )
+    assert code == 2 and len(lines) == 1 and "outside the checkpoint folder" in lines[0], lines
+
+
+def test_a_symlink_inside_the_checkpoint_folder_is_followed(setup, tmp_path):
+    from hapticlog.train.checkpoints import load_checkpoint
+
+    d = _copy(setup["lfd"], tmp_path / "lfd")
+    (d / "weights").mkdir()
+    shutil.move(d / "model.safetensors", d / "weights/model.safetensors")
+    (d / "model.safetensors").symlink_to("weights/model.safetensors")
+    load_checkpoint(d)

@@ -6,7 +6,8 @@ Instead the pipelines are rebuilt from the (checked) config.json with this plugi
 the processor JSON must equal what that factory would have written (so only the allow-listed steps
 below can appear), and only the statistics are read from the folder, through safetensors.
 Weights are read through safetensors only after their names, shapes and dtypes match config.json
-(so a tampered size cannot allocate more than the file holds). Every defect is one HapticLfdError.
+(so a tampered size cannot allocate more than the file holds). Every file read must be the folder's
+own: a symlink resolving outside the folder is refused. Every defect is one HapticLfdError.
 
     read_config(path) -> HapticLfdConfig
     check_weights(path, config)
@@ -45,7 +46,21 @@ _STAT_KEYS = ("force_min", "force_max", "action_min", "action_max")
 _FIELDS_ADDED_LATER = frozenset({"pretrained_encoder", "architecture", "hidden_dim"})
 
 
+def _own_file(path: Path) -> Path:
+    """`path`, a file of the checkpoint folder `path.parent`, unless it resolves outside that folder
+    (a symlink to another file on the machine): a checkpoint is what its folder holds, and a link
+    out would make loading read, as weights or statistics, whatever it points at."""
+    target, folder = path.resolve(), path.parent.resolve()
+    if not target.is_relative_to(folder):
+        raise HapticLfdError(
+            f"{path} is a symlink to {target}, outside the checkpoint folder {path.parent}; "
+            "refusing to read it (copy the file into the folder)"
+        )
+    return path
+
+
 def _read_json(path: Path) -> Any:
+    _own_file(path)
     if not path.is_file():
         raise HapticLfdError(f"checkpoint {path.parent} has no {path.name}")
     try:
@@ -59,7 +74,7 @@ def check_checkpoint_type(path: str | Path) -> None:
     path = Path(path)
     if not path.is_dir():
         raise HapticLfdError(f"{path} is not a policy checkpoint folder")
-    if not (path / CONFIG_FILE).is_file():
+    if not _own_file(path / CONFIG_FILE).is_file():
         raise HapticLfdError(f"{path} is not a policy checkpoint folder (no {CONFIG_FILE})")
     raw = _read_json(path / CONFIG_FILE)
     if not isinstance(raw, dict):
@@ -142,6 +157,7 @@ def _open_safetensors(path: Path) -> dict[str, Any]:
     from safetensors import SafetensorError
     from safetensors.torch import load
 
+    _own_file(path)
     if not path.is_file():
         raise HapticLfdError(f"checkpoint {path.parent} has no {path.name}")
     try:
@@ -154,6 +170,7 @@ def _header_shapes(path: Path) -> dict[str, tuple[tuple[int, ...], str]]:
     """{name: (shape, dtype)} from the safetensors header only (no tensor data read)."""
     from safetensors import SafetensorError, safe_open
 
+    _own_file(path)
     if not path.is_file():
         raise HapticLfdError(f"checkpoint {path.parent} has no {path.name}")
     try:
