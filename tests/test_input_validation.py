@@ -256,8 +256,8 @@ _DEMONSTRATOR = "--demonstrator-option"
         # off the table: checked against hapticlog.workspace before anything is recorded
         (
             _DEMONSTRATOR,
-            "radius=2",
-            "radius=2.0: expected at most 0.194 m: the wiping circle centred at (0.550, 0.000) m "
+            "radius=0.3",
+            "radius=0.3: expected at most 0.194 m: the wiping circle centred at (0.550, 0.000) m "
             "would take the sponge off the table (x in [0.30, 0.90] m, y in [-0.40, 0.40] m)",
         ),
         (
@@ -268,9 +268,10 @@ _DEMONSTRATOR = "--demonstrator-option"
         (_DEMONSTRATOR, "period=0.5", "period=0.5: expected a circle no faster than 0.25 m/s"),
         (_DEMONSTRATOR, "radius=nan", "--demonstrator-option radius=nan: expected a finite number"),
         (_DEMONSTRATOR, "radius=abc", "--demonstrator-option radius=abc: expected float"),
-        (_DEMONSTRATOR, "period=0", "period=0.0: expected a number > 0"),
-        (_DEMONSTRATOR, "radius_jitter=1", "radius_jitter=1.0: expected a relative amount in [0, 1)"),
-        (_DEMONSTRATOR, "f_max=1000", "f_max=1000.0: expected at most 60 N"),
+        (_DEMONSTRATOR, "period=0", "period=0.0: expected a number in (0, 60] s"),
+        (_DEMONSTRATOR, "radius_jitter=1", "radius_jitter=1.0: expected a number in [0, 1)"),
+        (_DEMONSTRATOR, "f_max=1000", "f_max=1000.0: expected a number in (0, 60] N"),
+        (_DEMONSTRATOR, "radius=2", "radius=2.0: expected a number in (0, 0.4] m (no larger circle fits on the table)"),
         (_DEMONSTRATOR, "clockwise=maybe", "--demonstrator-option clockwise=maybe: expected bool"),
         (_DEMONSTRATOR, "centre=[0.6]", "--demonstrator-option centre=[0.6]: expected tuple[float, float] | None"),
         (

@@ -86,7 +86,8 @@ def rerun_sink(application: str, live: bool, rrd: Path | None) -> Iterator:
 def explore(
     root: RootOpt,
     episodes: Annotated[
-        int, typer.Option("--episodes", "-n", min=1, help="Total episodes M the dataset should hold.")
+        int,
+        typer.Option("--episodes", "-n", min=1, help="Total episodes M the dataset should hold (at most 10_000_000)."),
     ] = 1000,
     seed: Annotated[
         int, typer.Option("--seed", min=0, help="Sponge sequence seed: episode i depends only on (seed, i).")

@@ -29,6 +29,9 @@ import numpy as np
 
 from hapticlog.episode import FPS, PHASES, WIPE_FRAMES, WRENCH_NAMES, Episode, xyz
 from hapticlog.errors import HapticlogError
+from hapticlog.limits import ABOVE_TABLE, BELOW_TABLE, SafetyLimits
+from hapticlog.sponges import STIFFNESS_RANGE
+from hapticlog.workspace import TABLE_HALF_EXTENTS
 
 _DT = 1.0 / FPS
 
@@ -84,28 +87,46 @@ class DemonstratorConfig:
         return self.radius * (1.0 + self.radius_jitter) + math.sqrt(3.0) * self.tremor_xy
 
 
-# What each option accepts; the model needs a positive time, speed, force or stiffness wherever it
-# divides by one or integrates with it, and a relative jitter of 100 % would reverse the circle.
-_POSITIVE = (
-    "radius",
-    "period",
-    "approach_speed",
-    "contact_threshold",
-    "max_approach",
-    "ramp_time",
-    "f_max",
-    "k_ref",
-    "f_drag",
-    "k_prior",
-    "mu_prior",
-    "mu_prior_weight",
-    "max_sample_speed",
-    "gain",
-    "max_depth_rate",
-    "max_depth",
-)
-_NON_NEGATIVE = ("settle_time", "alpha", "target_tau", "min_slide_speed", "min_depth_spread", "tremor_xy", "tremor_z")
-_FRACTIONS = ("speed_jitter", "radius_jitter")
+# What each option accepts: a physical range (low, high, unit, why), an open end marked by a round
+# bracket in the message. The model needs a positive time, speed, force or stiffness wherever it
+# divides by one or integrates with it; the upper ends are what a person wiping a table could do
+# (and what a replay of the demonstration may do: hapticlog.limits), so a typo such as
+# max_approach=1e9 is refused instead of descending for ever. `centre` and the circle's fit on the
+# table are checked where the hand starts (check_wipe). Documented in docs/demonstrator.md.
+_SPEED, _FORCE = SafetyLimits.max_speed, SafetyLimits.max_force  # a replay's default limits
+_TABLE = max(TABLE_HALF_EXTENTS)
+_SPONGES_K = f"the sponges' stiffness range, {STIFFNESS_RANGE[0]:g}-{STIFFNESS_RANGE[1]:g} N/m"
+RANGES: dict[str, tuple[str, float, float, str, str]] = {
+    # name: (open/closed ends "(]" etc., low, high, unit, why)
+    "radius": ("(]", 0.0, _TABLE, "m", "no larger circle fits on the table"),
+    "period": ("(]", 0.0, 60.0, "s", "a slower circle draws under a third of a turn in the 20 s wipe"),
+    "settle_time": ("[]", 0.0, 5.0, "s", "a longer pause leaves under 15 s of the 20 s wipe"),
+    "approach_speed": ("(]", 0.0, _SPEED, "m/s", "a replay's speed limit (hapticlog.limits)"),
+    "contact_threshold": ("(]", 0.0, 5.0, "N", "a hand feels contact well before 5 N"),
+    "max_approach": ("(]", 0.0, ABOVE_TABLE, "m", "the replay box reaches no higher above the table"),
+    "ramp_time": ("(]", 0.0, 10.0, "s", "half the 20 s wipe"),
+    "f_max": ("(]", 0.0, _FORCE, "N", "a replay's force limit (hapticlog.limits)"),
+    "k_ref": ("[]", *STIFFNESS_RANGE, "N/m", _SPONGES_K),
+    "alpha": ("[]", 0.0, 2.0, "", "at most quadratic in the stiffness ratio"),
+    "f_drag": ("(]", 0.0, _FORCE, "N", "a replay's force limit (hapticlog.limits)"),
+    "target_tau": ("[]", 0.0, 5.0, "s", "a slower filter never settles within the wipe"),
+    "k_prior": ("[]", STIFFNESS_RANGE[0] / 10, STIFFNESS_RANGE[1] * 10, "N/m", f"ten times beyond {_SPONGES_K}"),
+    "mu_prior": ("(]", 0.0, 10.0, "", "the sponges' friction is 0.2-8"),
+    "mu_prior_weight": ("(]", 0.0, 1000.0, "N*frames", "10 s of evidence at 1 N"),
+    "min_slide_speed": ("[]", 0.0, _SPEED, "m/s", "a replay's speed limit (hapticlog.limits)"),
+    "max_sample_speed": ("(]", 0.0, _SPEED, "m/s", "a replay's speed limit (hapticlog.limits)"),
+    "min_depth_spread": ("[]", 0.0, BELOW_TABLE, "m", "the sponge's thickness"),
+    "gain": ("(]", 0.0, 100.0, "1/s", "above the 100 Hz loop rate one step overshoots"),
+    "max_depth_rate": ("(]", 0.0, _SPEED, "m/s", "a replay's speed limit (hapticlog.limits)"),
+    "max_depth": ("(]", 0.0, BELOW_TABLE, "m", "the sponge's thickness"),
+    "tremor_xy": ("[]", 0.0, 0.002, "m", "ten times the 0.2 mm of physiological tremor"),
+    "tremor_z": ("[]", 0.0, 0.002, "m", "ten times the 0.2 mm of physiological tremor"),
+    "speed_jitter": ("[)", 0.0, 1.0, "", "a relative jitter of 100 % would reverse the circle"),
+    "radius_jitter": ("[)", 0.0, 1.0, "", "a relative jitter of 100 % would collapse the circle"),
+    "force_jitter": ("[]", 0.0, 1.0, "", "a log-std of 1 already scales the force by up to e^2"),
+    "speed_friction_exponent": ("[]", 0.0, 2.0, "", "slower on a rougher sponge, at most quadratically"),
+    "speed_mu_ref": ("(]", 0.0, 10.0, "", "the sponges' friction is 0.2-8"),
+}
 _FLAGS = ("clockwise", "variability")
 
 
@@ -113,22 +134,30 @@ def _refuse(name: str, value, expected: str) -> None:
     raise HapticlogError(f"demonstrator option {name}={value!r}: expected {expected}")
 
 
+def range_text(name: str) -> str:
+    """`a number in (0, 60] N (the force the limit of a replay ...)`: what option `name` accepts."""
+    ends, lo, hi, unit, why = RANGES[name]
+    return f"a number in {ends[0]}{lo:g}, {hi:g}{ends[1]}{' ' + unit if unit else ''} ({why})"
+
+
+def _in_range(name: str, value: float) -> bool:
+    ends, lo, hi, _, _ = RANGES[name]
+    above = value > lo if ends[0] == "(" else value >= lo
+    below = value < hi if ends[1] == ")" else value <= hi
+    return above and below
+
+
 def check_config(c: DemonstratorConfig) -> None:
     """Refuse (HapticlogError naming the option) a value the demonstrator cannot wipe with: wrong
-    type, NaN/inf, out of range, or a motion a replay of the demonstration could never pass
-    (faster than, or pressing harder than, hapticlog.replay.safety's default limits)."""
-    from hapticlog.limits import SafetyLimits
-
-    for name in _POSITIVE + _NON_NEGATIVE + _FRACTIONS:
+    type, NaN/inf, outside the option's physical range (RANGES), or a motion a replay of the
+    demonstration could never pass (faster than, or pressing harder than, hapticlog.replay.safety's
+    default limits)."""
+    for name in RANGES:
         value = getattr(c, name)
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             _refuse(name, value, "a finite number")
-        if name in _POSITIVE and value <= 0:
-            _refuse(name, value, "a number > 0")
-        if name in _NON_NEGATIVE and value < 0:
-            _refuse(name, value, "a number >= 0")
-        if name in _FRACTIONS and not 0 <= value < 1:
-            _refuse(name, value, "a relative amount in [0, 1)")
+        if not _in_range(name, value):
+            _refuse(name, value, range_text(name))
     for name in _FLAGS:
         if not isinstance(getattr(c, name), bool):
             _refuse(name, getattr(c, name), "true or false")
@@ -137,17 +166,7 @@ def check_config(c: DemonstratorConfig) -> None:
     if c.centre is not None and not (
         len(c.centre) == 2 and all(isinstance(v, (int, float)) and math.isfinite(v) for v in c.centre)
     ):
-        _refuse("centre", c.centre, "two finite numbers [x, y] in m, or null")
-    wipe_s = WIPE_FRAMES / FPS
-    for name in ("settle_time", "ramp_time"):
-        if getattr(c, name) >= wipe_s:
-            _refuse(name, getattr(c, name), f"less than the {wipe_s:g} s the wipe lasts")
-    for name in ("f_max", "f_drag"):
-        if getattr(c, name) > SafetyLimits.max_force:
-            _refuse(name, getattr(c, name), f"at most {SafetyLimits.max_force:g} N, the force limit of a replay")
-    for name in ("approach_speed", "max_depth_rate"):
-        if getattr(c, name) > SafetyLimits.max_speed:
-            _refuse(name, getattr(c, name), f"at most {SafetyLimits.max_speed:g} m/s, the speed limit of a replay")
+        _refuse("centre", c.centre, "two finite numbers x,y in m, e.g. centre=0.55,0.0, or null")
 
 
 def check_wipe(c: DemonstratorConfig, start_xy, footprint_half_xy) -> None:

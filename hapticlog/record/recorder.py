@@ -30,6 +30,11 @@ from hapticlog.robots.options import config_from_options
 from hapticlog.robots.protocol import KinaestheticRobot, is_a
 from hapticlog.sponges import random_sponge
 
+# The most exploration episodes one dataset may be asked for: about 240 GB and two weeks of
+# simulation on 2 cores (~24 kB and ~0.15 CPU-s each). A larger --episodes is a typo (an extra
+# digit, 1e20) that would record until the disk is full or the run is killed.
+MAX_EXPLORATION_EPISODES = 10_000_000
+
 # Sampling rule, stored with the data so a resumed run can check it is continuing the same thing.
 SAMPLING = "stiffness, lateral friction log-uniform; spinning friction uniform (hapticlog.sponges.random_sponge)"
 
@@ -166,8 +171,10 @@ def record_exploration(
     `block`, and committed here in index order: the same dataset as a local run (docs/scale.md).
     """
     root = Path(root)
-    if episodes < 1:
-        raise HapticlogError(f"--episodes must be at least 1, got {episodes}")
+    if not 1 <= episodes <= MAX_EXPLORATION_EPISODES:
+        raise HapticlogError(
+            f"--episodes must be between 1 and {MAX_EXPLORATION_EPISODES:_} (about 240 GB of data), got {episodes}"
+        )
     check_workers(workers)
     if ray is not None and (workers != 1 or gui):
         flag = "--gui" if gui else "--workers"
