@@ -273,7 +273,7 @@ _DEMONSTRATOR = "--demonstrator-option"
         (_DEMONSTRATOR, "f_max=1000", "f_max=1000.0: expected a number in (0, 60] N"),
         (_DEMONSTRATOR, "radius=2", "radius=2.0: expected a number in (0, 0.4] m (no larger circle fits on the table)"),
         (_DEMONSTRATOR, "clockwise=maybe", "--demonstrator-option clockwise=maybe: expected bool"),
-        (_DEMONSTRATOR, "centre=[0.6]", "--demonstrator-option centre=[0.6]: expected tuple[float, float] | None"),
+        (_DEMONSTRATOR, "centre=[0.6]", "--demonstrator-option centre=[0.6]: expected 2 numbers separated by commas"),
         (
             _DEMONSTRATOR,
             "bogus=1",

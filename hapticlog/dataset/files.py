@@ -66,6 +66,13 @@ def atomic_write_text(path: Path, text: str) -> None:
     fsync_dir(path.parent)
 
 
+def _naming(err: OSError, path: Path) -> OSError:
+    """`err` with `path` as its file name when it has none (write(2) errors do not carry one)."""
+    if err.filename is not None or err.errno is None:
+        return err
+    return OSError(err.errno, os.strerror(err.errno), str(path))
+
+
 def _write_json_atomically(data, path: Path) -> None:
     # LeRobot's write_info/write_stats truncate the file and write it in place; same JSON here
     # (indent=4, ensure_ascii=False, as LeRobot's write_json), but atomically.
@@ -102,27 +109,56 @@ class WriterLock:
     """An exclusive `flock` on DIR/meta/.hapticlog.lock for a writer's whole life: a second writer
     (another process, or another writer in this one) is refused instead of committing the same
     episode indices over the first one's. The kernel drops the lock when its holder dies, so a
-    crash never leaves a stale lock; the file only records the holder's pid for the message."""
+    crash never leaves a stale lock; the file only records the holder's pid for the message, and
+    exists only while a writer holds it: `release` removes it (still holding the lock), so a
+    command refused after opening a dataset leaves the folder as it was. A writer that locked a
+    file its releasing holder had just removed opens the new one instead (the inode check)."""
 
     def __init__(self, root: Path) -> None:
-        fd = os.open(root / LOCK_PATH, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
-            os.close(fd)
-            if holder == str(os.getpid()):
-                raise HapticlogError(f"{root} is already open for writing in this process") from None
-            raise HapticlogError(
-                f"{root} is being written by another process (pid {holder}); "
-                "run this again when it has finished (nothing was changed)"
-            ) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self.path = Path(root) / LOCK_PATH
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+                os.close(fd)
+                if holder == str(os.getpid()):
+                    raise HapticlogError(f"{root} is already open for writing in this process") from None
+                raise HapticlogError(
+                    f"{root} is being written by another process (pid {holder}); "
+                    "run this again when it has finished (nothing was changed)"
+                ) from None
+            except BaseException:
+                os.close(fd)
+                raise
+            if self._is_at_path(fd):
+                break
+            os.close(fd)  # removed by the holder that released it meanwhile: lock the new one
         self._fd: int | None = fd
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        except OSError as err:  # a full disk: say which file, and leave no lock behind
+            self.release()
+            raise _naming(err, self.path) from err
+
+    def _is_at_path(self, fd: int) -> bool:
+        try:
+            here = os.stat(self.path)
+        except FileNotFoundError:
+            return False
+        mine = os.fstat(fd)
+        return (here.st_dev, here.st_ino) == (mine.st_dev, mine.st_ino)
+
+    def moved_to(self, root: Path) -> None:
+        """The locked dataset folder was renamed to `root` (a new dataset, built under a temporary name)."""
+        self.path = Path(root) / LOCK_PATH
 
     def release(self) -> None:
         if self._fd is not None:
+            if self._is_at_path(self._fd):
+                self.path.unlink(missing_ok=True)
             os.close(self._fd)
             self._fd = None
 

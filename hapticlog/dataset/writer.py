@@ -153,6 +153,7 @@ class HapticDatasetWriter:
                 raise CreatedMeanwhile(
                     f"{root} was created by another process meanwhile; nothing was written to it"
                 ) from None
+            lock.moved_to(root)
         except BaseException:
             if lock is not None:
                 lock.release()

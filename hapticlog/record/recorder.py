@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from hapticlog.dataset.files import HAPTICLOG_META
+from hapticlog.dataset.files import HAPTICLOG_META, a_dataset
 from hapticlog.dataset.reader import read_hapticlog_meta
 from hapticlog.dataset.writer import HapticDatasetWriter
 from hapticlog.episode import Episode
@@ -252,6 +252,7 @@ def _open_exploration_writer(
             )
         writer = HapticDatasetWriter.create(root, "exploration", recording=recording, commit_every=commit_every)
     if writer.num_episodes > episodes:
+        writer.close()  # releases (and removes) the lock: the refused dataset is left as it was
         raise HapticlogError(f"{root} already holds {writer.num_episodes} episodes, more than --episodes {episodes}")
     return writer
 
@@ -322,8 +323,10 @@ def record_demos(
     if "seed" in options:
         raise HapticlogError("--demonstrator-option seed: each episode's seed derives from --seed; use --seed")
     config = config_from_options(DemonstratorConfig, options, "--demonstrator-option", "the demonstrator")
-    if resume and not (root / HAPTICLOG_META).exists():
-        raise HapticlogError(f"--resume: no dataset at {root} to continue")
+    if resume:  # what is at root, said as it is: no folder, not a LeRobot dataset, another tool's...
+        kind = read_hapticlog_meta(root)["kind"]  # (meta/hapticlog.json dropped by LeRobot's tools is fine)
+        if kind != "demo":
+            raise HapticlogError(f"--resume: {root} is {a_dataset(kind)}, not a demo dataset to continue")
     robot = make_robot_from_spec("sim") if robot is None else robot
     robot_name = getattr(robot, "name", type(robot).__name__)
     if not is_a(robot, KinaestheticRobot):

@@ -11,20 +11,42 @@ from pathlib import Path
 from hapticlog.errors import HapticlogError
 
 
+def _tuple_length(field_type) -> int | None:
+    """N for a field of type tuple[float, ...N times] (or that | None), else None."""
+    import typing
+
+    for kind in (field_type, *typing.get_args(field_type)):
+        if typing.get_origin(kind) is tuple:
+            args = typing.get_args(kind)
+            return None if Ellipsis in args else len(args)
+    return None
+
+
+_EXAMPLES = ("0.55", "0.0", "0.2")
+
+
 def _decode_option(key: str, value, field_type, flag: str):
     """One option value as its field's type, the way LeRobot's command line (draccus) reads
-    `--robot.key=value`: the text is read as YAML, then decoded to the type."""
+    `--robot.key=value`: the text is read as YAML, then decoded to the type. A pair or triple of
+    numbers may also be written plainly, `centre=0.55,0.0`, as well as `centre=[0.55, 0.0]`."""
     import draccus
     from draccus.cfgparsing import parse_string
     from draccus.utils import DecodingError, stringify_type
 
     raw = value
+    length = _tuple_length(field_type)
     if isinstance(value, str) and field_type not in (str, str | None, Path, Path | None):
         try:
             raw = parse_string(value)
         except Exception:  # not YAML: let the decoder say what it expected
             raw = value
+        if length is not None and isinstance(raw, str) and "," in raw:  # 0.55,0.0 (YAML reads it as text)
+            raw = [part.strip() for part in raw.split(",")]
     expected = stringify_type(field_type)
+    if length is not None:
+        example = ",".join(_EXAMPLES[:length]) if length <= len(_EXAMPLES) else "..."
+        none = " (or null)" if type(None) in getattr(field_type, "__args__", ()) else ""
+        expected = f"{length} numbers separated by commas, e.g. {key}={example}{none}"
     if isinstance(raw, bool) and field_type in (int, float, int | None, float | None):
         raise HapticlogError(f"{flag} {key}={value}: expected {expected}, not a boolean")
     try:

@@ -23,12 +23,12 @@ the flange face (FLANGE_HEIGHT above the face centre), tared in free air at rese
 from __future__ import annotations
 
 import numpy as np
-import pybullet as p
 
 from hapticlog.episode import FPS
 from hapticlog.robots.lab import bench
 from hapticlog.robots.lab.material import ContactModel, LabSponge
 from hapticlog.robots.lab.sensor import SAMPLE_HZ, FTSensor, coupling_matrix, sensor_spec
+from hapticlog.robots.sim.bullet import pybullet as p  # without its banner
 from hapticlog.robots.sim.scene import FT_JOINT, SPONGE_SIZE, WipingScene
 from hapticlog.sponges import Sponge
 from hapticlog.workspace import DEFAULT_TABLE_HEIGHT

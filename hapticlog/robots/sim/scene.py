@@ -44,11 +44,11 @@ import os
 import tempfile
 
 import numpy as np
-import pybullet as p
 import pybullet_data
 
 from hapticlog.episode import FPS
 from hapticlog.robots.display import require_display
+from hapticlog.robots.sim.bullet import pybullet as p  # without its banner
 from hapticlog.workspace import DEFAULT_TABLE_HEIGHT, TABLE_CENTRE_XY, TABLE_HALF_EXTENTS, check_table_height
 
 CONTROL_HZ = FPS
