@@ -35,7 +35,7 @@ def pretrain_cmd(
     max_episodes: Annotated[
         int | None, typer.Option("--max-episodes", min=1, help="Use only the first M explorations.")
     ] = None,
-    seed: Annotated[int, typer.Option("--seed")] = 0,
+    seed: Annotated[int, typer.Option("--seed", help="Training seed, 0 to 2^64 - 1.")] = 0,
     epochs: Annotated[int | None, typer.Option("--epochs", min=1, help="Default: the paper's 200.")] = None,
     overwrite: Annotated[bool, typer.Option("--overwrite", help=_OVERWRITE_HELP)] = False,
 ) -> None:
@@ -66,7 +66,7 @@ def lfd_cmd(
         bool, typer.Option("--no-pretrain", help="Baseline: train encoder and decoder on the demos only.")
     ] = False,
     epochs: Annotated[int | None, typer.Option("--epochs", min=1, help="Default: the paper's 10000.")] = None,
-    seed: Annotated[int, typer.Option("--seed")] = 0,
+    seed: Annotated[int, typer.Option("--seed", help="Training seed, 0 to 2^64 - 1.")] = 0,
     overwrite: Annotated[bool, typer.Option("--overwrite", help=_OVERWRITE_HELP)] = False,
 ) -> None:
     """Step 2: few-shot training of the motion decoder (frozen encoder), or the --no-pretrain baseline."""

@@ -58,10 +58,14 @@ def atomic_write_text(path: Path, text: str) -> None:
     """Write to a temporary file, fsync it, rename it over `path`, fsync the directory: a reader
     (or a crash) sees the old file or the new one, never a truncated one."""
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
+    try:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+    except OSError as err:  # a write error (a full disk) names no file: name it, and free the partial one
+        tmp.unlink(missing_ok=True)
+        raise _naming(err, path) from err
     os.replace(tmp, path)
     fsync_dir(path.parent)
 
@@ -94,7 +98,11 @@ def chunk_file(file_number: int, chunks_size: int) -> tuple[int, int]:
 def write_parquet_atomically(pq, table, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name("." + path.name + ".tmp")
-    pq.write_table(table, tmp, compression="snappy", use_dictionary=True)
+    try:
+        pq.write_table(table, tmp, compression="snappy", use_dictionary=True)
+    except OSError as err:  # pyarrow's (a full disk) names no file: name it, and free the partial one
+        tmp.unlink(missing_ok=True)
+        raise _naming(err, path) from err
     with open(tmp, "rb") as f:
         os.fsync(f.fileno())
     os.replace(tmp, path)

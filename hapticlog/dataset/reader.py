@@ -4,6 +4,7 @@ sponges, meta) and `read_hapticlog_meta`, each read checked against the last com
 from __future__ import annotations
 
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -158,17 +159,29 @@ def _read_frames(path: Path, rows: list[dict], columns: list[str], num_tasks: in
     except Exception as err:  # pyarrow raises several types for a damaged file
         raise HapticlogError(f"{path} is damaged or truncated ({one_line(err)}); {RESTORE}") from None
     cols = {}
+    for key in ("episode_index", "frame_index", "task_index"):
+        cols[key] = table.column(key).to_numpy()
     for key in _FLOAT_KEYS:
-        width = FEATURES[key]["shape"][0]
+        width = cast(int, FEATURES[key]["shape"][0])
         column = table.column(key).combine_chunks()
-        if not pa.types.is_fixed_size_list(column.type):  # a variable-size list (LeRobot's merge): check each row
+        if pa.types.is_fixed_size_list(column.type):
+            missing = column.is_null().to_numpy(zero_copy_only=False)  # a null row
+            values = column.values.slice(column.offset * width, len(column) * width)
+        else:  # a variable-size list (LeRobot's merge): check each row
             lengths = pc.list_value_length(column).to_numpy(zero_copy_only=False)
             if column.null_count or not np.all(lengths == width):
                 raise HapticlogError(f"{path}: {key} has rows that are not {width} values long; {RESTORE}")
-        flat = column.flatten().to_numpy()
-        cols[key] = flat.reshape(-1, width).astype(np.float32, copy=False)
-    for key in ("episode_index", "frame_index", "task_index"):
-        cols[key] = table.column(key).to_numpy()
+            missing = np.zeros(len(column), dtype=bool)
+            values = column.flatten()
+        if values.null_count:  # a null value in a row
+            missing |= values.is_null().to_numpy(zero_copy_only=False).reshape(-1, width).any(axis=1)
+        if missing.any():
+            j = int(np.argmax(missing))
+            raise HapticlogError(
+                f"{path}: {key} has a missing value (null) at episode {cols['episode_index'][j]} frame "
+                f"{cols['frame_index'][j]}; re-record or re-import that episode into a new dataset"
+            )
+        cols[key] = values.to_numpy().reshape(-1, width).astype(np.float32, copy=False)
     order = np.lexsort((cols["frame_index"], cols["episode_index"]))
     if not np.all(order == np.arange(len(order))):
         cols = {k: v[order] for k, v in cols.items()}

@@ -137,7 +137,10 @@ class HapticDatasetWriter:
         # LeRobotDatasetMetadata.create(..., use_videos=False) writes (its repo_id is not stored
         # on disk), without importing lerobot.datasets (hapticlog.dataset.lerobot_format).
         root.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f".{root.name}.", suffix=".creating", dir=root.parent))
+        try:
+            staging = Path(tempfile.mkdtemp(prefix=f".{root.name}.", suffix=".creating", dir=root.parent))
+        except OSError as err:  # read-only, full, a name too long: say so of the --root given
+            raise OSError(err.errno, err.strerror, str(root)) from err
         lock = None
         try:
             (staging / "meta").mkdir()

@@ -81,6 +81,17 @@ def pretrain(
     )[0]
 
 
+# A training seed seeds torch's generator (torch.manual_seed takes at most 2^64 - 1) and numpy's
+# SeedSequence (no negatives): one range for both, checked before any work.
+MAX_SEED = 2**64 - 1
+
+
+def check_seeds(seeds: Sequence[int]) -> None:
+    for s in seeds:
+        if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or not 0 <= int(s) <= MAX_SEED:
+            raise HapticlogError(f"--seed {s} is out of range: a training seed is a whole number in [0, 2^64 - 1]")
+
+
 def pretrain_batched(
     forces_list: Sequence[np.ndarray],
     out_dirs: Sequence[str | Path],
@@ -101,6 +112,7 @@ def pretrain_batched(
     plugin = load_plugin()
     if not (len(forces_list) == len(out_dirs) == len(seeds)) or not seeds:
         raise HapticlogError("pretrain_batched needs as many force arrays, output folders and seeds")
+    check_seeds(seeds)
     check_output_folders(out_dirs, overwrite)
     config = call_plugin(lambda: plugin.HapticLfdConfig(device="cpu", **(config_overrides or {})))
     epochs = config.pretrain_epochs if epochs is None else int(epochs)
@@ -206,6 +218,7 @@ def train_lfd_batched(
     K = len(seeds)
     if not K or not (len(encoder_dirs) == len(demo_forces_list) == len(demo_motion_list) == K):
         raise HapticlogError("train_lfd_batched needs as many encoders, demo sets and seeds")
+    check_seeds(seeds)
     if out_dirs is not None and len(out_dirs) != K:
         raise HapticlogError("train_lfd_batched needs one output folder per model")
     if save:

@@ -10,6 +10,7 @@ import json
 import os
 import secrets
 import shutil
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -131,6 +132,8 @@ def check_output_folder(out_dir: str | Path, overwrite: bool) -> Path:
             raise HapticlogError(f"--out {out} already holds a checkpoint; pass --overwrite to replace it")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
+        # Writable? Known now, not after hours of training (read-only, full, a name too long).
+        os.rmdir(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".probe", dir=out.parent))
     except OSError as err:
         raise HapticlogError(f"cannot create the folder for --out {out}: {err.strerror or err}") from None
     return out

@@ -47,15 +47,18 @@ def make_recording(
     rec = rr.RecordingStream(application_id, recording_id=recording_id)
     if spawn:
         rr.spawn(port=spawn_port, connect=False, recording=rec, executable_path=_viewer_executable())
-    if rrd_path is not None and spawn:
-        rec.set_sinks(
-            rr.FileSink(str(rrd_path)),
-            rr.GrpcSink(f"rerun+http://127.0.0.1:{spawn_port}/proxy"),
-            default_blueprint=blueprint,
-        )
-    elif rrd_path is not None:
-        rec.save(rrd_path, default_blueprint=blueprint)
-    else:
+    try:
+        if rrd_path is not None and spawn:
+            rec.set_sinks(
+                rr.FileSink(str(rrd_path)),
+                rr.GrpcSink(f"rerun+http://127.0.0.1:{spawn_port}/proxy"),
+                default_blueprint=blueprint,
+            )
+        elif rrd_path is not None:
+            rec.save(rrd_path, default_blueprint=blueprint)
+    except RuntimeError as err:  # the SDK's file sink: "Failed to write: No space left on device (os error 28)"
+        raise HapticlogError(f"cannot write the Rerun recording {rrd_path}: {_os_words(err)}") from None
+    if rrd_path is None:
         rec.connect_grpc(f"rerun+http://127.0.0.1:{spawn_port}/proxy", default_blueprint=blueprint)
     return rec
 
@@ -63,6 +66,15 @@ def make_recording(
 # The first four bytes of every .rrd file: rerun's re_log_encoding `RRD_FOURCC` (RRF2) and its
 # `OLD_RRD_FOURCC` (RRF0, RRF1). An existing file starting otherwise is not ours to overwrite.
 RRD_FOURCCS = (b"RRF2", b"RRF1", b"RRF0")
+
+
+def _os_words(err: BaseException) -> str:
+    """The system's words for the OS error inside a Rerun SDK message (`... (os error 28)`), or the message."""
+    import os
+    import re
+
+    found = re.search(r"os error (\d+)", str(err))
+    return os.strerror(int(found.group(1))) if found else " ".join(str(err).split())
 
 
 def check_rrd_path(path: str | Path) -> None:
