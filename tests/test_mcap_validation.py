@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_mcap import POSE, T, T0, WRENCH, pose_msg, synthetic_records, wrench_msg, write_rosbag
+from test_mcap import POSE, T0, WRENCH, T, pose_msg, synthetic_records, wrench_msg, write_rosbag
 from typer.testing import CliRunner
 
 from hapticlog.cli import app

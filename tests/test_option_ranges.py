@@ -63,7 +63,7 @@ def test_every_numeric_demonstrator_option_has_a_physical_range():
 
 @pytest.mark.parametrize("name", sorted(RANGES))
 def test_a_demonstrator_option_outside_its_range_is_refused(name):
-    ends, lo, hi, unit, _ = RANGES[name]
+    ends, lo, hi, _, _ = RANGES[name]
     for value in (hi * 10 + 1, lo - 1 if ends[0] == "[" else lo, 1e9):
         with pytest.raises(HapticlogError, match=rf"demonstrator option {name}=.*: expected a number in \{ends[0]}"):
             DemonstratorConfig(**{name: value})

@@ -133,9 +133,9 @@ def episode_to_bag(
         raise HapticlogError(f"the directory {path.parent} does not exist")
     for topic, flag in ((wrench_topic, "--wrench-topic"), (pose_topic, "--pose-topic")):
         check_topic_name(topic, flag)
-    for topic, flag in ((command_topic, "--command-topic"), (phase_topic, "the phase topic")):
-        if topic is not None:  # None: not written
-            check_topic_name(topic, flag)
+    for optional, flag in ((command_topic, "--command-topic"), (phase_topic, "the phase topic")):
+        if optional is not None:  # None: not written
+            check_topic_name(optional, flag)
     check_frame_id(frame_id, "--frame-id")
     topics = [t for t in (wrench_topic, pose_topic, command_topic, phase_topic) if t]
     if len(set(topics)) != len(topics):

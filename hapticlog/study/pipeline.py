@@ -98,10 +98,9 @@ def _ensure_demos(root: Path, seed: int):
 
 
 def run_experiment(cfg: ExperimentConfig) -> dict:
+    from hapticlog.outputs import check_run_folder
     from hapticlog.train.api import pretrain_batched, train_lfd_batched
     from lerobot_policy_haptic_lfd import HapticLfdConfig
-
-    from hapticlog.outputs import check_run_folder
 
     out = cfg.out
     own = {"data", "models", "results"} | ({cfg.rrd.name} if cfg.rrd is not None and cfg.rrd.parent == out else set())
