@@ -165,8 +165,11 @@ class WriterLock:
 
     def release(self) -> None:
         if self._fd is not None:
-            if self._is_at_path(self._fd):
-                self.path.unlink(missing_ok=True)
+            try:
+                if self._is_at_path(self._fd):
+                    self.path.unlink()
+            except OSError:  # gone already, or a folder we may not change: the lock goes with the fd
+                pass
             os.close(self._fd)
             self._fd = None
 
