@@ -55,8 +55,8 @@ def test_a_sponge_listed_twice_is_refused(tmp_path):
         parse_sponges("k1-f1,k2-f2,k1-f1")
     with pytest.raises(HapticlogError, match="listed twice"):
         parse_sponges("k=300:mu=1.5, k=300:mu=1.5")
-    with pytest.raises(HapticlogError, match="'k1-f1' is listed twice"):  # a custom sponge named like a grid one
-        parse_sponges("k1-f1,k=90:mu=1:name=k1-f1")
+    with pytest.raises(HapticlogError, match="'k1-f1' is listed twice"):  # the grid sponge by its values and name
+        parse_sponges("k1-f1,k=100:mu=0.4:name=k1-f1")
     assert [s.name for s in parse_sponges("k1-f1,k1-f2")] == ["k1-f1", "k1-f2"]
     # train lfd would count the one k1-f1 demonstration twice; record demo would record it twice
     refused(
@@ -256,8 +256,8 @@ _DEMONSTRATOR = "--demonstrator-option"
         # off the table: checked against hapticlog.workspace before anything is recorded
         (
             _DEMONSTRATOR,
-            "radius=2",
-            "radius=2.0: expected at most 0.194 m: the wiping circle centred at (0.550, 0.000) m "
+            "radius=0.3",
+            "radius=0.3: expected at most 0.194 m: the wiping circle centred at (0.550, 0.000) m "
             "would take the sponge off the table (x in [0.30, 0.90] m, y in [-0.40, 0.40] m)",
         ),
         (
@@ -268,11 +268,12 @@ _DEMONSTRATOR = "--demonstrator-option"
         (_DEMONSTRATOR, "period=0.5", "period=0.5: expected a circle no faster than 0.25 m/s"),
         (_DEMONSTRATOR, "radius=nan", "--demonstrator-option radius=nan: expected a finite number"),
         (_DEMONSTRATOR, "radius=abc", "--demonstrator-option radius=abc: expected float"),
-        (_DEMONSTRATOR, "period=0", "period=0.0: expected a number > 0"),
-        (_DEMONSTRATOR, "radius_jitter=1", "radius_jitter=1.0: expected a relative amount in [0, 1)"),
-        (_DEMONSTRATOR, "f_max=1000", "f_max=1000.0: expected at most 60 N"),
+        (_DEMONSTRATOR, "period=0", "period=0.0: expected a number in (0, 60] s"),
+        (_DEMONSTRATOR, "radius_jitter=1", "radius_jitter=1.0: expected a number in [0, 1)"),
+        (_DEMONSTRATOR, "f_max=1000", "f_max=1000.0: expected a number in (0, 60] N"),
+        (_DEMONSTRATOR, "radius=2", "radius=2.0: expected a number in (0, 0.4] m (no larger circle fits on the table)"),
         (_DEMONSTRATOR, "clockwise=maybe", "--demonstrator-option clockwise=maybe: expected bool"),
-        (_DEMONSTRATOR, "centre=[0.6]", "--demonstrator-option centre=[0.6]: expected tuple[float, float] | None"),
+        (_DEMONSTRATOR, "centre=[0.6]", "--demonstrator-option centre=[0.6]: expected 2 numbers separated by commas"),
         (
             _DEMONSTRATOR,
             "bogus=1",

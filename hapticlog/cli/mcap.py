@@ -115,6 +115,10 @@ def import_mcap(
 
     if no_command_topic and command_topic is not None:
         raise HapticlogError("give either --command-topic or --no-command-topic, not both")
+    if command_topic is not None:  # "" would mean none: that is --no-command-topic
+        from hapticlog.mcap.names import check_topic_name
+
+        check_topic_name(command_topic, "--command-topic")
     from hapticlog.mcap.split import convert_bag
 
     if kind not in KINDS:
@@ -155,9 +159,9 @@ def import_mcap(
         sensor_to_tool=sensor_to_tool,
     )
     if the_sponge is None:
-        if result.sponge is None:
+        the_sponge = result.bag_sponge()
+        if the_sponge is None:
             raise HapticlogError(f"{file} names no sponge (no hapticlog metadata): pass --sponge")
-        the_sponge = result.sponge
     for note in result.notes:
         typer.echo(f"note: {note}", err=True)
     recording = {"source": "mcap", **{k: v for k, v in result.meta.items() if k.endswith("_topic")}}

@@ -59,6 +59,7 @@ from hapticlog.dataset.files import (
     fsync_dir,
     link_tree,
     read_json,
+    refuse_inside_dataset,
     remove_stale_workspaces,
     sibling_workspace,
     write_info,
@@ -149,13 +150,17 @@ class HapticDatasetWriter:
             raise HapticlogError(
                 f"{root} already exists and is not empty; choose a new {flag} (nothing in it was touched)"
             )
+        refuse_inside_dataset(root, f"the new dataset {flag}")  # never among another dataset's files
         # Built under a hidden name beside `root` and renamed into place at its first commit (see the
         # module docstring): `root` never holds a dataset of 0 episodes, which LeRobot cannot open.
         # The metadata is what LeRobotDatasetMetadata.create(..., use_videos=False) writes (its
         # repo_id is not stored on disk), without importing lerobot.datasets (lerobot_format).
         root.parent.mkdir(parents=True, exist_ok=True)
         remove_stale_workspaces(root, holding_lock=False)
-        staging = sibling_workspace(root, "creating")
+        try:
+            staging = sibling_workspace(root, "creating")
+        except OSError as err:  # read-only, full, a name too long: say so of the --root given
+            raise OSError(err.errno, err.strerror, str(root)) from err
         lock = None
         try:
             (staging / "meta").mkdir()
@@ -274,6 +279,8 @@ class HapticDatasetWriter:
                     f"recorded here are kept, as a complete dataset, in {target}"
                 ) from None
             self._staged = None
+            if self._lock is not None:
+                self._lock.moved_to(self.root)
             self._swap = can_exchange(self.root.parent)
             fsync_dir(self.root.parent)
             return

@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from hapticlog.dataset.files import HAPTICLOG_META
+from hapticlog.dataset.files import HAPTICLOG_META, a_dataset
 from hapticlog.dataset.reader import read_hapticlog_meta
 from hapticlog.dataset.writer import HapticDatasetWriter
 from hapticlog.episode import Episode
@@ -29,6 +29,11 @@ from hapticlog.robots.factory import is_simulated, make_robot_from_spec, make_si
 from hapticlog.robots.options import config_from_options
 from hapticlog.robots.protocol import KinaestheticRobot, is_a
 from hapticlog.sponges import random_sponge
+
+# The most exploration episodes one dataset may be asked for: about 240 GB and two weeks of
+# simulation on 2 cores (~24 kB and ~0.15 CPU-s each). A larger --episodes is a typo (an extra
+# digit, 1e20) that would record until the disk is full or the run is killed.
+MAX_EXPLORATION_EPISODES = 10_000_000
 
 # Sampling rule, stored with the data so a resumed run can check it is continuing the same thing.
 SAMPLING = "stiffness, lateral friction log-uniform; spinning friction uniform (hapticlog.sponges.random_sponge)"
@@ -166,8 +171,10 @@ def record_exploration(
     `block`, and committed here in index order: the same dataset as a local run (docs/scale.md).
     """
     root = Path(root)
-    if episodes < 1:
-        raise HapticlogError(f"--episodes must be at least 1, got {episodes}")
+    if not 1 <= episodes <= MAX_EXPLORATION_EPISODES:
+        raise HapticlogError(
+            f"--episodes must be between 1 and {MAX_EXPLORATION_EPISODES:_} (about 240 GB of data), got {episodes}"
+        )
     check_workers(workers)
     if ray is not None and (workers != 1 or gui):
         flag = "--gui" if gui else "--workers"
@@ -245,6 +252,7 @@ def _open_exploration_writer(
             )
         writer = HapticDatasetWriter.create(root, "exploration", recording=recording, commit_every=commit_every)
     if writer.num_episodes > episodes:
+        writer.close()  # releases (and removes) the lock: the refused dataset is left as it was
         raise HapticlogError(f"{root} already holds {writer.num_episodes} episodes, more than --episodes {episodes}")
     return writer
 
@@ -315,8 +323,10 @@ def record_demos(
     if "seed" in options:
         raise HapticlogError("--demonstrator-option seed: each episode's seed derives from --seed; use --seed")
     config = config_from_options(DemonstratorConfig, options, "--demonstrator-option", "the demonstrator")
-    if resume and not (root / HAPTICLOG_META).exists():
-        raise HapticlogError(f"--resume: no dataset at {root} to continue")
+    if resume:  # what is at root, said as it is: no folder, not a LeRobot dataset, another tool's...
+        kind = read_hapticlog_meta(root)["kind"]  # (meta/hapticlog.json dropped by LeRobot's tools is fine)
+        if kind != "demo":
+            raise HapticlogError(f"--resume: {root} is {a_dataset(kind)}, not a demo dataset to continue")
     robot = make_robot_from_spec("sim") if robot is None else robot
     robot_name = getattr(robot, "name", type(robot).__name__)
     if not is_a(robot, KinaestheticRobot):

@@ -10,6 +10,7 @@ import json
 import os
 import secrets
 import shutil
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -19,6 +20,7 @@ import numpy as np
 from hapticlog.dataset.files import (
     fsync_dir as _fsync,  # opens read-only and fsyncs: files too
 )
+from hapticlog.dataset.files import refuse_inside_dataset
 from hapticlog.errors import HapticlogError
 
 if TYPE_CHECKING:
@@ -111,6 +113,7 @@ def check_output_folder(out_dir: str | Path, overwrite: bool) -> Path:
     (without overwrite) an existing checkpoint; create its parent. Called before training and
     again just before the new checkpoint is moved into place."""
     out = Path(out_dir)
+    refuse_inside_dataset(out, "the checkpoint --out")
     if out.exists() and not out.is_dir():
         raise HapticlogError(f"--out {out} is an existing file, not a checkpoint folder")
     if out.is_dir() and any(out.iterdir()):
@@ -129,6 +132,8 @@ def check_output_folder(out_dir: str | Path, overwrite: bool) -> Path:
             raise HapticlogError(f"--out {out} already holds a checkpoint; pass --overwrite to replace it")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
+        # Writable? Known now, not after hours of training (read-only, full, a name too long).
+        os.rmdir(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".probe", dir=out.parent))
     except OSError as err:
         raise HapticlogError(f"cannot create the folder for --out {out}: {err.strerror or err}") from None
     return out
