@@ -158,8 +158,11 @@ def m_trend(values: dict, failed: dict, cell: Cell, endpoint: str, gate_passed: 
     all_ok = ~np.isnan(v).any(axis=2)  # (R, cases)
     keep = all_ok.any(axis=1)
     per_m = np.where(all_ok[..., None], v, 0.0)[keep].sum(axis=1) / all_ok[keep].sum(axis=1)[:, None]
-    slopes = np.round([np.polyfit(logm, row, 1)[0] for row in per_m], 9) if len(per_m) else np.zeros(0)
-    fail_slopes = np.round([np.polyfit(logm, row, 1)[0] for row in fail.mean(axis=1)], 9)
+
+    def slope(rows: np.ndarray) -> np.ndarray:  # no slope from a single M (hapticlog demo)
+        return np.round([np.polyfit(logm, row, 1)[0] for row in rows], 9) if len(logm) > 1 else np.zeros(len(rows))
+
+    slopes, fail_slopes = slope(per_m), slope(fail.mean(axis=1))
     res = _test(np.asarray(slopes), 0.05)
     supported = bool(len(slopes) >= 2 and res["ci"][1] < 0)
     return {

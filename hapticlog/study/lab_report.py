@@ -115,7 +115,7 @@ def rule2_md(results: dict) -> list[str]:
     return lines
 
 
-DEMO_MODELS = ("mean_demo", "demonstration", "oracle", "baseline", "random_encoder", "pca5")
+DEMO_MODELS = ("baseline", "oracle", "mean_demo", "random_encoder", "pca5", "demonstration")
 
 
 def demo_md(results: dict) -> str:
