@@ -18,7 +18,11 @@ assert _spec is not None and _spec.loader is not None
 fixture = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(fixture)
 
-TOLERANCE = 1e-9  # N (and N m): rounding, not modelling
+# N (and N m): rounding, not modelling. The fixture was frozen on one machine; on another CPU model
+# numpy's SIMD kernels (exp, sin, ...) round some last bits differently and 2000 frames of contact
+# dynamics carry that to ~5e-8 N (measured on an AMD EPYC, issue 22), while any change of the model
+# itself moves readings by far more than 1e-6 N.
+TOLERANCE = 1e-6
 
 
 @pytest.fixture(scope="module")

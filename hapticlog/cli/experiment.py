@@ -218,7 +218,7 @@ def demo(
     (out / "results" / "demo.md").write_text(table)
     typer.echo("")
     typer.echo(table)
-    rrd = out / "demo.rrd"
+    rrd = out / "results" / "demo.rrd"  # inside results/: a second run finds only what run_cell writes
     with np.load(out / "replicates" / "r00_profiles.npz") as npz:
         profiles = {k: npz[k] for k in npz.files if k.count("/") == 2}
     m_max = f"pretrained_{max(cell.m_values)}"

@@ -244,9 +244,13 @@ class HapticDatasetWriter:
                 raise
             self._join_existing()  # open_or_create: another process made it first; append to it
             return
-        except BaseException:
+        except BaseException as err:
             if target not in (self._staged, self.root) and target.exists():
                 shutil.rmtree(target, ignore_errors=True)  # not swapped in: `root` is as it was
+            if isinstance(err, OSError) and err.filename and Path(err.filename).is_relative_to(target):
+                # a full disk while writing the next state: name the file as it would be in --root
+                rel = Path(err.filename).relative_to(target)
+                raise OSError(err.errno, err.strerror, str(self.root / rel)) from err
             raise
         self.info, self.stats, self.tasks = info, stats, tasks
         self._file_number += 1
