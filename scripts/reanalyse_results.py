@@ -26,7 +26,9 @@ def reanalyse(path: Path) -> dict:
     cell = Cell(**fields)
     records = [
         {"replicate": r, "cases": cases, "probe_r2": r2}
-        for r, (cases, r2) in enumerate(zip(results["per_replicate_cases"], results["probe_r2_per_replicate"], strict=True))
+        for r, (cases, r2) in enumerate(
+            zip(results["per_replicate_cases"], results["probe_r2_per_replicate"], strict=True)
+        )
     ]
     again = analyse(records, cell)
     for key, value in again.items():  # registration 1's analysis must come out as committed

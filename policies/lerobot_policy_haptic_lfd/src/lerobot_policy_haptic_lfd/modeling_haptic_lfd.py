@@ -338,7 +338,9 @@ class HapticLfdPolicy(PreTrainedPolicy):
         dec = self.motion_decoder
         if isinstance(dec, _HiddenLayerDecoder) and self.config.motion_output_activation == "sigmoid":
             keep = self._keep(z.new_empty(z.shape[0], self.config.hidden_dim), self.config.motion_decoder_dropout, u)
-            keep = torch.ones(z.shape[0], self.config.hidden_dim, dtype=z.dtype, device=z.device) if keep is None else keep
+            keep = (
+                torch.ones(z.shape[0], self.config.hidden_dim, dtype=z.dtype, device=z.device) if keep is None else keep
+            )
             h, o = dec.hidden, dec.out
             return _SigmoidMLPMSE.apply(z, h.weight, h.bias, o.weight, o.bias, target, keep)[0]
         if isinstance(dec, nn.Linear) and self.config.motion_output_activation == "identity":
