@@ -184,9 +184,14 @@ def test_replay_of_a_recorded_wipe_prints_its_tracking_error_and_records_it(sim,
 
 
 def test_guiding_mode_streams_measurements_and_refuses_commands(sim):
+    import os
+
     arm = _arm(sim.host, execute="true")
+    before = os.sched_getscheduler(0)
     arm.connect()
     try:
+        # on a simulator, libfranka must not leave this thread (the whole pytest worker) real-time
+        assert os.sched_getscheduler(0) == before == os.SCHED_OTHER
         arm.start_kinaesthetic()
         assert arm.kinaesthetic
         start = _xyz(arm.get_observation())
@@ -207,6 +212,7 @@ def test_guiding_mode_streams_measurements_and_refuses_commands(sim):
         # a 10 mm step is clipped to 2.5 mm (0.25 m/s at 100 Hz), as LeRobot's arms clip max_relative_target
         sent = arm.send_action({"x": here[0], "y": here[1], "z": here[2] + 0.011})
         assert abs(sent["z"] - (here[2] + 0.001 + 0.0025)) < 1e-9
+        assert os.sched_getscheduler(0) == os.SCHED_OTHER
     finally:
         arm.disconnect()
 

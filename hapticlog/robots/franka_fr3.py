@@ -38,6 +38,7 @@ from __future__ import annotations
 import dataclasses
 import ipaddress
 import math
+import os
 import socket
 import time
 from typing import Any
@@ -488,19 +489,31 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         raise ArmFault(f"franka_fr3 at {self.config.host}: {what}: {reason}; the motion was aborted")
 
     def _faults(self, doing: str):
-        return _FrankyFaults(self.config.host, doing)
+        relaxed = self.config.realtime == "ignore" or (
+            self.config.realtime == "auto" and _is_loopback(self.config.host)
+        )
+        return _FrankyFaults(self.config.host, doing, keep_scheduling=relaxed)
 
 
 class _FrankyFaults:
-    """franky's exceptions (network, control, realtime, command) inside a block as one ArmFault line."""
+    """franky's exceptions (network, control, realtime, command) inside a block as one ArmFault line.
 
-    def __init__(self, host: str, doing: str) -> None:
+    With real-time relaxed (a simulator on loopback), also the calling thread's scheduling: libfranka
+    puts the thread that calls it under SCHED_FIFO 99 whenever it can (as root it can), and that
+    thread, and every thread and process it starts afterwards, then runs ahead of everything else on
+    the machine (in the test suite: the whole pytest worker, starving the other one). A real arm
+    keeps what libfranka sets."""
+
+    def __init__(self, host: str, doing: str, keep_scheduling: bool = False) -> None:
         self.host, self.doing = host, doing
+        self._scheduling = (os.sched_getscheduler(0), os.sched_getparam(0)) if keep_scheduling else None
 
     def __enter__(self):
         return self
 
     def __exit__(self, kind, err, tb):
+        if self._scheduling is not None and os.sched_getscheduler(0) != self._scheduling[0]:
+            os.sched_setscheduler(0, *self._scheduling)
         if err is None or isinstance(err, HapticlogError) or not isinstance(err, Exception):
             return False
         import franky
