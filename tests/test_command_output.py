@@ -10,23 +10,13 @@ import sys
 from pathlib import Path
 
 import pytest
+from cli_refusals import refused as _refused
 from typer.testing import CliRunner
 
 from hapticlog.cli import app
-from hapticlog.errors import HapticlogError
 
 runner = CliRunner()
 HL = Path(sys.executable).with_name("hapticlog")
-
-
-def _refused(args, *needles) -> str:
-    result = runner.invoke(app, [str(a) for a in args])
-    assert isinstance(result.exception, HapticlogError), (args, result.output, result.exception)
-    message = str(result.exception)
-    assert "\n" not in message
-    for needle in needles:
-        assert needle in message, message
-    return message
 
 
 def _snapshot(root: Path) -> dict:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_refusals import refused
 from test_mcap import (
     CMD,
     MS,
@@ -32,17 +33,6 @@ from hapticlog.mcap.split import convert_bag
 from hapticlog.mcap.write import episode_to_bag
 
 runner = CliRunner()
-
-
-def refused(args: list[str], *needles: str) -> str:
-    """Run the CLI; assert it refused with one HapticlogError line containing every needle."""
-    result = runner.invoke(app, args)
-    assert isinstance(result.exception, HapticlogError), result.output
-    message = str(result.exception)
-    assert "\n" not in message
-    for needle in needles:
-        assert needle in message, message
-    return message
 
 
 # -- sponge lists ---------------------------------------------------------------------------------

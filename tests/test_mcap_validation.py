@@ -7,25 +7,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from cli_refusals import refused as _refused
 from test_mcap import POSE, T0, WRENCH, T, pose_msg, synthetic_records, wrench_msg, write_rosbag
 from typer.testing import CliRunner
 
 from hapticlog.cli import app
-from hapticlog.errors import HapticlogError
 from hapticlog.mcap.split import convert_bag
 
 runner = CliRunner()
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
-
-
-def _refused(args, *needles) -> str:
-    result = runner.invoke(app, [str(a) for a in args])
-    assert isinstance(result.exception, HapticlogError), (args, result.output, result.exception)
-    message = str(result.exception)
-    assert "\n" not in message
-    for needle in needles:
-        assert needle in message, message
-    return message
 
 
 @pytest.fixture(scope="module")

@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
+from cli_refusals import refused as _refused
 from typer.testing import CliRunner
 
 from hapticlog.cli import app
@@ -15,16 +16,6 @@ from hapticlog.record.demonstrator import RANGES, DemonstratorConfig
 from hapticlog.record.recorder import MAX_EXPLORATION_EPISODES
 
 runner = CliRunner()
-
-
-def _refused(args, *needles) -> str:
-    result = runner.invoke(app, [str(a) for a in args])
-    assert isinstance(result.exception, HapticlogError), (args, result.output, result.exception)
-    message = str(result.exception)
-    assert "\n" not in message
-    for needle in needles:
-        assert needle in message, message
-    return message
 
 
 @pytest.mark.parametrize("episodes", ["99999999999999999999999", str(MAX_EXPLORATION_EPISODES + 1)])

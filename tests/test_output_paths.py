@@ -5,10 +5,10 @@ line naming the dataset, and the dataset's files are byte for byte what they wer
 from __future__ import annotations
 
 import pytest
+from cli_refusals import refused as _refused
 from typer.testing import CliRunner
 
 from hapticlog.cli import app
-from hapticlog.errors import HapticlogError
 
 runner = CliRunner()
 
@@ -30,16 +30,6 @@ def data(tmp_path_factory):
 
 def _snapshot(root):
     return {p.relative_to(root): p.read_bytes() if p.is_file() else None for p in sorted(root.rglob("*"))}
-
-
-def _refused(args, *needles) -> str:
-    result = runner.invoke(app, [str(a) for a in args])
-    assert isinstance(result.exception, HapticlogError), (args, result.output, result.exception)
-    message = str(result.exception)
-    assert "\n" not in message
-    for needle in needles:
-        assert needle in message, message
-    return message
 
 
 COMMANDS = {
