@@ -13,34 +13,10 @@ import math
 import numpy as np
 
 from hapticlog.study.cells import PRETRAINED, Cell
-from hapticlog.study.statistics import ENDPOINTS, SESOI, holm, holm_alpha, paired
+from hapticlog.study.statistics import ENDPOINTS, SESOI, case_table, holm, holm_alpha, paired
 
 COMPLETION = 0.8  # F2: each model completes at least this share of its playbacks in the split
 CONTROLS = ("random_encoder", "pca5")
-
-
-def case_table(records: list[dict]) -> tuple[dict, dict]:
-    """values[(endpoint, split, model)] -> (R, n_test) array, NaN where the case failed;
-    failed[(split, model)] -> (R, n_test) bool. Records in replicate order, sponges sorted."""
-    values: dict[tuple[str, str, str], list[list[float]]] = {}
-    failed: dict[tuple[str, str], list[list[bool]]] = {}
-    for rec in records:
-        per: dict[tuple[str, str], dict[str, dict]] = {}
-        for c in rec["cases"]:
-            per.setdefault((c["split"], c["model"]), {})[c["sponge"]] = c
-        for (split, model), by_sponge in per.items():
-            sponges = sorted(by_sponge)
-            failed.setdefault((split, model), []).append([bool(by_sponge[s]["failed"]) for s in sponges])
-            for e in ENDPOINTS:
-                row = [
-                    math.nan if by_sponge[s]["failed"] or by_sponge[s][e] is None else float(by_sponge[s][e])
-                    for s in sponges
-                ]
-                values.setdefault((e, split, model), []).append(row)
-    return (
-        {k: np.asarray(v, dtype=float) for k, v in values.items()},
-        {k: np.asarray(v, dtype=bool) for k, v in failed.items()},
-    )
 
 
 def complete_pairs(va: np.ndarray, vb: np.ndarray) -> np.ndarray:

@@ -18,34 +18,38 @@ SESOI = {"force_rmse": 1.0, "z_rmse": 1.0, "xyz_rmse": 1.0}  # N, mm, mm
 N_BOOT = 10_000
 
 
-def impute(records: list[dict]) -> tuple[dict, dict]:
-    """values[(endpoint, split, model)] -> (R, n_test) array with failures at the split's worst
-    value; failed[(split, model)] -> (R, n_test) bool. Records are in replicate order."""
-    worst: dict[tuple[str, str], float] = {}
-    for rec in records:
-        for c in rec["cases"]:
-            for e in ENDPOINTS:
-                if c[e] is not None:
-                    worst[(e, c["split"])] = max(worst.get((e, c["split"]), -math.inf), c[e])
+def case_table(records: list[dict]) -> tuple[dict, dict]:
+    """values[(endpoint, split, model)] -> (R, n_test) array, NaN where the case failed;
+    failed[(split, model)] -> (R, n_test) bool. Records in replicate order, sponges sorted."""
     values: dict[tuple[str, str, str], list[list[float]]] = {}
     failed: dict[tuple[str, str], list[list[bool]]] = {}
     for rec in records:
-        per: dict[tuple, dict[str, dict]] = {}
+        per: dict[tuple[str, str], dict[str, dict]] = {}
         for c in rec["cases"]:
             per.setdefault((c["split"], c["model"]), {})[c["sponge"]] = c
         for (split, model), by_sponge in per.items():
-            sponges = sorted(by_sponge)
-            failed.setdefault((split, model), []).append([bool(by_sponge[s]["failed"]) for s in sponges])
+            cases = [by_sponge[s] for s in sorted(by_sponge)]
+            failed.setdefault((split, model), []).append([bool(c["failed"]) for c in cases])
             for e in ENDPOINTS:
-                row = [
-                    worst.get((e, split), math.nan) if by_sponge[s][e] is None else float(by_sponge[s][e])
-                    for s in sponges
-                ]
+                row = [math.nan if c["failed"] or c[e] is None else float(c[e]) for c in cases]
                 values.setdefault((e, split, model), []).append(row)
     return (
         {k: np.asarray(v, dtype=float) for k, v in values.items()},
         {k: np.asarray(v, dtype=bool) for k, v in failed.items()},
     )
+
+
+def impute(records: list[dict]) -> tuple[dict, dict]:
+    """values[(endpoint, split, model)] -> (R, n_test) array with failures at the split's worst
+    value (over all models and replicates); failed[(split, model)] -> (R, n_test) bool."""
+    values, failed = case_table(records)
+    worst: dict[tuple[str, str], float] = {}
+    for (e, split, _), v in values.items():
+        if (~np.isnan(v)).any():
+            worst[(e, split)] = max(worst.get((e, split), -math.inf), float(np.nanmax(v)))
+    return {
+        (e, split, m): np.where(np.isnan(v), worst.get((e, split), math.nan), v) for (e, split, m), v in values.items()
+    }, failed
 
 
 def hedges_g(d: np.ndarray) -> float:
