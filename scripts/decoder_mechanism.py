@@ -24,9 +24,9 @@ the split's test sponges: 20 test motions (stiffness splits 6 each, friction spl
 Training. The study's step 2: 10 000 epochs, full batch, Adam lr 1e-3, z sampled from the posterior
 (std 3e-7), dropout 0.1, the 4 splits' models in one batched `lfd_core` call (K = 4) with the
 posteriors given, as `lab_study._train` does (the study batched them with the other encoders'
-models, K = 32, which changes floating-point rounding only: see Checks). Options `lfd_core` has no
+models, K = 32: see Checks). Options `lfd_core` has no
 argument for: zero-initialised output layer (the policies are built by `init_policies` and their
-output layer's weight and bias zeroed before `lfd_core`); weight decay (`lfd_loop` below:
+output layer's weight, bias or both zeroed before `lfd_core`); weight decay (`lfd_loop` below:
 lfd_core's loop, same loss, noise streams and fused optimiser, with torch.optim.Adam's
 `weight_decay`, i.e. wd * param added to the gradient of every motion-decoder parameter, or with
 torch.optim.AdamW's decoupled decay, each step multiplying every parameter by 1 - lr wd; the script
@@ -37,8 +37,10 @@ Configurations (rows). `template`: registration 1's motion decoder, Linear(5, 32
 dropout 0.1 -> Linear(32, 6000) -> sigmoid. `literal`: the paper's "1 fully connected layer with a
 dropout rate of 0.1" (registration 2's primary): dropout 0.1 on z -> Linear(5, 6000), identity.
 The rest are regularisations the paper does not name, each a named configuration and never a
-primary: `template+zero_init_output`, `template+weight_decay_0.1`, `template+weight_decay_1.0` (Adam's
-L2 decay), `template+adamw_0.1`, `template+adamw_1.0` (decoupled decay, measured beside Adam's because
+primary: `template+zero_init_output` (the output layer's weight and bias start at 0),
+`template+zero_init_output_weight` (only its weight; the bias keeps its random initialisation),
+`template+zero_init_output_bias` (only its bias), `template+weight_decay_0.1`,
+`template+weight_decay_1.0` (Adam's L2 decay), `template+adamw_0.1`, `template+adamw_1.0` (decoupled decay, measured beside Adam's because
 Adam's leaves an almost motionless output at both strengths, see the table; AdamW shrinks every
 parameter by a fixed factor per step, e^-0.1 and e^-1 per 1000 steps, whatever the gradient's scale),
 `template+no_dropout` (dropout 0), and `template+lowpass`: the `template` models' generated motions
@@ -57,11 +59,12 @@ Measures.
   W~ = [W | b] acting on x~ = [x; 1], the training inputs x~_i (the split's training latents, the
   posterior means) span a subspace S of R^(d+1); P is the orthogonal projector onto S (from the SVD
   of the stacked x~_i, rank by numpy's default tolerance). The off-span norm is the Frobenius norm of
-  W~ (I - P): the part of the layer that a least-squares gradient through the training inputs never
-  changes (every gradient row of W~ lies in S), so what is there is initialisation or the optimiser's
-  own doing. Measured at initialisation (with the initial W1, b1 for h) and after training (the
-  trained ones), and for what training changed, (W~_trained - W~_init) (I - P) with the trained span;
-  the table gives each one's range over the 4 splits.
+  W~ (I - P): the part of the layer the training inputs do not determine. A plain gradient step
+  through them leaves it unchanged (every such gradient row of W~ lies in S); what is there comes
+  from the initialisation, Adam's element-wise steps and dropout's masked inputs (for `template`,
+  h * mask is in general not in S). Measured at initialisation (with the initial W1, b1 for h) and
+  after training (the trained ones), and for what training changed, (W~_trained - W~_init) (I - P)
+  with the trained span; the table gives each one's range over the 4 splits.
 * Off-span output at test: for each test input x~_t, r_t = W~ (I - P) x~_t, the part of the test
   output (6000 = 2000 frames x 3 axes, in the layer's output units: logits for `template`, scaled
   motion for `literal`) that comes from the off-span part; its RMS, and the RMS of its second
@@ -83,8 +86,8 @@ split's training demonstrations (what the decoder fits when it ignores z).
 
 Checks. The `template` row's 20 refusals are compared with registration 1's record of the same
 cases (docs/results/results.json, replicate 0, model `oracle`): the same limit, first frame over it
-and frame of the peak, and the peak within 1 % (the study batched these decoders with 28 others, so
-the rounding, not the data or the training, differs). Everything runs single-threaded (`torch_threads(1)`, as every replicate) and
+and frame of the peak, and the peak within 1 % (the study batched these decoders with 28 others; the
+peaks differ in the third or fourth digit). Everything runs single-threaded (`torch_threads(1)`, as every replicate) and
 every seed is fixed: the script is deterministic (running it twice gives the same numbers).
 """
 
@@ -118,7 +121,7 @@ class Spec:
     """One configuration: the architecture preset and what is changed about its step 2."""
 
     architecture: str = "template"
-    zero_init_output: bool = False
+    zero_init: tuple[str, ...] = ()  # parameters of the output layer set to 0 before training: weight, bias
     weight_decay: float | None = None  # None: lfd_core (no weight decay); a number: lfd_loop
     decoupled: bool = False  # weight decay as AdamW's (param *= 1 - lr wd each step), not Adam's L2
     dropout: float | None = None  # None: the preset's 0.1
@@ -127,14 +130,16 @@ class Spec:
 
     def training(self) -> tuple:
         """What determines the trained weights (the low-pass does not)."""
-        return (self.architecture, self.zero_init_output, self.weight_decay, self.decoupled, self.dropout)
+        return (self.architecture, self.zero_init, self.weight_decay, self.decoupled, self.dropout)
 
 
 NOT_IN_PAPER = "not in the paper"
 CONFIGURATIONS: dict[str, Spec] = {
     "template": Spec(paper="registration 1's reading (hidden layer)"),
     "literal": Spec(architecture="literal", paper="the paper's text (one layer)"),
-    "template+zero_init_output": Spec(zero_init_output=True, paper=NOT_IN_PAPER),
+    "template+zero_init_output": Spec(zero_init=("weight", "bias"), paper=NOT_IN_PAPER),
+    "template+zero_init_output_weight": Spec(zero_init=("weight",), paper=NOT_IN_PAPER),
+    "template+zero_init_output_bias": Spec(zero_init=("bias",), paper=NOT_IN_PAPER),
     "template+weight_decay_0.1": Spec(weight_decay=0.1, paper=NOT_IN_PAPER),
     "template+weight_decay_1.0": Spec(weight_decay=1.0, paper=NOT_IN_PAPER),
     "template+adamw_0.1": Spec(weight_decay=0.1, decoupled=True, paper=NOT_IN_PAPER),
@@ -283,12 +288,11 @@ def fit(config, jobs: list[dict], epochs: int, spec: Spec):
         w[k, :rows] = 1.0
     seeds = [j["seed"] for j in jobs]
     policies = init_policies(config, seeds)
-    if spec.zero_init_output:
-        for p in policies:
-            layer = p.motion_decoder.out if config.motion_hidden_layer else p.motion_decoder
-            with torch.no_grad():
-                layer.weight.zero_()
-                layer.bias.zero_()
+    for p in policies:
+        layer = p.motion_decoder.out if config.motion_hidden_layer else p.motion_decoder
+        with torch.no_grad():
+            for name in spec.zero_init:
+                getattr(layer, name).zero_()
     init = [copy.deepcopy(p.motion_decoder.state_dict()) for p in policies]
     if spec.weight_decay is None:
         hist = lfd_core(config, policies, x, y, w, seeds, epochs, config.lfd_lr, False, False, posteriors=x).history
@@ -542,7 +546,7 @@ def _refused(refusals: list) -> str:
 
 def table(report: dict) -> str:
     lines = [
-        "| configuration | in the paper | off-span norm: init | trained | change | off-span test output: RMS "
+        "| configuration | in the paper / what it is | off-span norm: init | trained | change | off-span test output: RMS "
         "| its 2nd difference RMS | peak speed m/s, median (range) | peak acceleration m/s², median (range) | refused "
         "| motion RMSE mm, median |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
@@ -587,21 +591,28 @@ def notes(report: dict) -> str:
             "Against registration 1's record of the same 20 cases (docs/results/results.json, replicate 0, model "
             f"`oracle`), the `template` row's refusals agree in {check['agree']} of {check['of']} (the same limit, "
             f"first frame over it and frame of the peak, the peak within 1 %; largest peak difference "
-            f"{100 * (check['largest_peak_difference'] or 0):.2f} %), {check['identical']} of them to the last digit: "
-            "the study trained these decoders in one batch of 32 models, this script in one of 4, and the rounding "
-            "differs."
+            f"{100 * (check['largest_peak_difference'] or 0):.2f} %), {check['identical']} of them to the last digit. "
+            "The study trained these decoders in one batch of 32 models with the other encoders', this script in "
+            "one of 4; that the small differences come from that batching was not tested."
         )
     loop = report.get("loop_check")
     if loop:
+        exact = loop["max_abs_loss_difference"] == 0
+        to = (
+            "exactly (every loss value identical)"
+            if exact
+            else f"to {loop['max_abs_loss_difference']:.1e} (relative {loop['max_relative_loss_difference']:.1e})"
+        )
         out.append(
             "`lfd_loop` (the loop used for weight decay) at weight decay 0 reproduces `lfd_core`'s loss curve of "
-            f"`template` (4 models x {report['epochs']} epochs) to {loop['max_abs_loss_difference']:.1e} "
-            f"(largest relative difference {loop['max_relative_loss_difference']:.1e})."
+            f"`template` (4 models x {report['epochs']} epochs) {to}."
         )
-    return "\n".join(out) + "\n"
+    return "\n\n".join(out) + "\n"
 
 
 def plot(report: dict, path: Path) -> None:
+    """Peak speed and peak acceleration of every test motion, one row per configuration, against
+    the replay limit and the demonstrations' range."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -610,31 +621,38 @@ def plot(report: dict, path: Path) -> None:
     rows = report["rows"]
     names = [n for n in rows if n != "demonstrations"]
     demo = rows["demonstrations"]
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6), sharex=True)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 0.42 * len(names) + 1.6), sharey=True)
     rng = np.random.default_rng(0)
     for ax, key, limit, unit in (
         (axes[0], "peak_speed", 0.25, "peak speed (m/s)"),
         (axes[1], "peak_acc", 12.0, "peak acceleration (m/s²)"),
     ):
         lo, hi = min(demo[key]), max(demo[key])
-        ax.axhspan(lo, hi, color="tab:green", alpha=0.25, label=f"demonstrations ({lo:.2f}-{hi:.2f})")
-        ax.axhline(limit, color="tab:red", ls="--", label=f"replay limit ({limit:g})")
+        ax.axvspan(lo, hi, color="tab:green", alpha=0.3, label=f"the test sponges' demonstrations ({lo:.2f}-{hi:.2f})")
+        ax.axvline(limit, color="tab:red", ls="--", label=f"replay limit ({limit:g})")
         for i, n in enumerate(names):
             vals = np.asarray(rows[n][key])
             refused = np.asarray([r is not None for r in rows[n]["refusal"]])
-            xs = i + rng.uniform(-0.18, 0.18, len(vals))
-            ax.scatter(xs[~refused], vals[~refused], s=14, color="tab:blue", label="accepted" if i == 0 else None)
+            ys = i + rng.uniform(-0.2, 0.2, len(vals))
+            ax.scatter(vals[~refused], ys[~refused], s=12, color="tab:blue", label="accepted" if i == 0 else None)
             ax.scatter(
-                xs[refused], vals[refused], s=14, color="tab:red", marker="x", label="refused" if i == 0 else None
+                vals[refused],
+                ys[refused],
+                s=14,
+                color="tab:red",
+                marker="x",
+                label="refused (either limit)" if i == 0 else None,
             )
-        ax.set_yscale("log")
-        ax.set_ylabel(unit)
-        ax.set_xticks(range(len(names)))
-        ax.set_xticklabels([n.replace("+", "\n+") for n in names], fontsize=7)
-        ax.grid(axis="y", alpha=0.3)
-        ax.legend(fontsize=7, loc="upper right")
+        ax.set_xscale("log")
+        ax.set_xlabel(unit)
+        ax.grid(axis="x", alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left")
+    axes[0].set_yticks(range(len(names)))
+    axes[0].set_yticklabels(names, fontsize=8)
+    axes[0].invert_yaxis()
     fig.suptitle(
-        f"20 generated test motions per configuration (registration 1, replicate {report['replicate']}, oracle latents)",
+        f"Generated test motions, 20 per row (registration 1, replicate {report['replicate']}, oracle latents, "
+        "scripts/decoder_mechanism.py)",
         fontsize=10,
     )
     fig.tight_layout()
