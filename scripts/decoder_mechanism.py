@@ -1,20 +1,20 @@
 """Why registration 1's template motion decoder generates motions the replay refuses (issue 23),
-measured: for each decoder reading and each named regularisation, the output weights' component
-off the span of what training shows the output layer, the generated motions' peak speed and
+measured: for each decoder reading and each named regularisation, the output weights' component off
+the span of what training shows the output layer, the generated motions' peak speed and
 acceleration, and how many of them the replay plan check refuses.
 
     nice -n 10 .venv/bin/python scripts/decoder_mechanism.py [--write-docs] [--configs a,b] [--epochs N]
         [--json PATH] [--from-json PATH]
 
-Data. Registration 1's replicate 0 (`CELLS["template"]`, `replicate_seeds(cell, 0)`: the
-replicate the independent review measured), made by the study's own code in
-hapticlog/study/lab_study.py: `_lab_robot` with the replicate's lab seed, `lab_data` (the 12 grid
-sponges' exploration and demonstration, trial 0; the 200 probe explorations are skipped: they are
-recorded after the grid, so the grid data are the same), per split the training demonstrations'
-statistics (`compute_stats`), their scaled motions (`_scaled_motion`) and the oracle posterior
-(`oracle_posterior`: true log k, log mu standardised on the split's training sponges, zero-padded to
-the 5 latent dimensions, logvar -30). Only registration 1's seeds are used: nothing of registration
-2's confirmatory replicates (seed base 20261221) is drawn or touched.
+Data. Registration 1's replicate 0 (`CELLS["template"]`, `replicate_seeds(cell, 0)`: the replicate
+the independent review measured), made by the study's own code in hapticlog/study/lab_study.py:
+`_lab_robot` with the replicate's lab seed, `lab_data` (the 12 grid sponges' exploration and
+demonstration, trial 0; the 200 probe explorations are skipped: they are recorded after the grid, so
+the grid data are the same), per split the training demonstrations' statistics (`compute_stats`),
+their scaled motions (`_scaled_motion`) and the oracle posterior (`oracle_posterior`: true log k,
+log mu standardised on the split's training sponges, zero-padded to the 5 latent dimensions, logvar
+-30). Only registration 1's seeds are used: nothing of registration 2's confirmatory replicates
+(seed base 20261221) is drawn or touched.
 
 Encoder. The oracle latents, so that only the motion decoder is measured. All 4 splits; each
 configuration trains one decoder per split on the split's training demonstrations (6 or 8) with the
@@ -24,45 +24,46 @@ the split's test sponges: 20 test motions (stiffness splits 6 each, friction spl
 Training. The study's step 2: 10 000 epochs, full batch, Adam lr 1e-3, z sampled from the posterior
 (std 3e-7), dropout 0.1, the 4 splits' models in one batched `lfd_core` call (K = 4) with the
 posteriors given, as `lab_study._train` does (the study batched them with the other encoders'
-models, K = 32: see Checks). Options `lfd_core` has no
-argument for: zero-initialised output layer (the policies are built by `init_policies` and their
-output layer's weight, bias or both zeroed before `lfd_core`); weight decay (`lfd_loop` below:
-lfd_core's loop, same loss, noise streams and fused optimiser, with torch.optim.Adam's
-`weight_decay`, i.e. wd * param added to the gradient of every motion-decoder parameter, or with
-torch.optim.AdamW's decoupled decay, each step multiplying every parameter by 1 - lr wd; the script
-checks that at weight_decay 0 it reproduces `lfd_core`'s loss curve of `template`, and prints the
-largest difference).
+models, K = 32: see Checks). Options `lfd_core` has no argument for: zero-initialised output layer
+(the policies are built by `init_policies` and their output layer's weight, bias or both zeroed
+before `lfd_core`); weight decay (`lfd_loop` below: lfd_core's loop, same loss, noise streams and
+fused optimiser, with torch.optim.Adam's `weight_decay`, i.e. wd * param added to the gradient of
+every motion-decoder parameter, or with torch.optim.AdamW's decoupled decay, each step multiplying
+every parameter by 1 - lr wd; the script checks that at weight_decay 0 it reproduces `lfd_core`'s
+loss curve of `template`, and prints the largest difference).
 
-Configurations (rows). `template`: registration 1's motion decoder, Linear(5, 32) -> ReLU ->
-dropout 0.1 -> Linear(32, 6000) -> sigmoid. `literal`: the paper's "1 fully connected layer with a
-dropout rate of 0.1" (registration 2's primary): dropout 0.1 on z -> Linear(5, 6000), identity.
-The rest are regularisations the paper does not name, each a named configuration and never a
-primary: `template+zero_init_output` (the output layer's weight and bias start at 0),
+Configurations (rows). `template`: registration 1's motion decoder, Linear(5, 32) -> ReLU -> dropout
+0.1 -> Linear(32, 6000) -> sigmoid. `literal`: the paper's "1 fully connected layer with a dropout
+rate of 0.1" (registration 2's primary): dropout 0.1 on z -> Linear(5, 6000), identity. The rest are
+regularisations the paper does not name, each a named configuration and never a primary:
+`template+zero_init_output` (the output layer's weight and bias start at 0),
 `template+zero_init_output_weight` (only its weight; the bias keeps its random initialisation),
 `template+zero_init_output_bias` (only its bias), `template+weight_decay_0.1`,
-`template+weight_decay_1.0` (Adam's L2 decay), `template+adamw_0.1`, `template+adamw_1.0` (decoupled decay, measured beside Adam's because
-Adam's leaves an almost motionless output at both strengths, see the table; AdamW shrinks every
-parameter by a fixed factor per step, e^-0.1 and e^-1 per 1000 steps, whatever the gradient's scale),
-`template+no_dropout` (dropout 0), and `template+lowpass`: the `template` models' generated motions
-(the same trained weights) through a zero-phase Butterworth low-pass (order 4, applied forward and
-backward with scipy.signal.sosfiltfilt along time, per axis, in metres). Its cut-off, per split, is
-the demonstrations' own bandwidth: the frequency below which 99.9 % of a training demonstration's
-velocity energy lies (velocity by first differences, its mean removed, power summed over x, y, z),
-the largest over the split's training demonstrations, rounded up to a whole Hz. Velocity, not
-position or acceleration: the position's energy is almost all at the wipe's slow strokes, and the
-acceleration's is mostly the recorded demonstrations' own frame-to-frame jitter up to 50 Hz.
+`template+weight_decay_1.0` (Adam's L2 decay), `template+adamw_0.1`, `template+adamw_1.0` (decoupled
+decay, measured beside Adam's because Adam's leaves an almost motionless output at both strengths,
+see the table; AdamW shrinks every parameter by a fixed factor per step, e^-0.1 and e^-1 per 1000
+steps, whatever the gradient's scale), `template+no_dropout` (dropout 0), and `template+lowpass`:
+the `template` models' generated motions (the same trained weights) through a zero-phase Butterworth
+low-pass (order 4, applied forward and backward with scipy.signal.sosfiltfilt along time, per axis,
+in metres). Its cut-off, per split, is the demonstrations' own bandwidth: the frequency below which
+99.9 % of a training demonstration's velocity energy lies (velocity by first differences, its mean
+removed, power summed over x, y, z), the largest over the split's training demonstrations, rounded
+up to a whole Hz. Velocity, not position or acceleration: when this was written, 99 % of the
+replicate's demonstrations' position energy (mean removed) lay below 0.7 Hz, the wipe's slow
+strokes, while 99 % of their acceleration energy was reached only at about 44 Hz, their own
+frame-to-frame jitter.
 
 Measures.
 * Off-span norm. The motion decoder's output layer computes W x + b (W: 6000 x d, b: 6000) from its
   input x: the hidden activations h = relu(W1 z + b1) for `template` (d = 32; without dropout, i.e.
-  as at generation), the latent z itself for `literal` (d = 5). With the affine map written as
-  W~ = [W | b] acting on x~ = [x; 1], the training inputs x~_i (the split's training latents, the
+  as at generation), the latent z itself for `literal` (d = 5). With the affine map written as W~ =
+  [W | b] acting on x~ = [x; 1], the training inputs x~_i (the split's training latents, the
   posterior means) span a subspace S of R^(d+1); P is the orthogonal projector onto S (from the SVD
-  of the stacked x~_i, rank by numpy's default tolerance). The off-span norm is the Frobenius norm of
-  W~ (I - P): the part of the layer the training inputs do not determine. A plain gradient step
+  of the stacked x~_i, rank by numpy's default tolerance). The off-span norm is the Frobenius norm
+  of W~ (I - P): the part of the layer the training inputs do not determine. A plain gradient step
   through them leaves it unchanged (every such gradient row of W~ lies in S); what is there comes
-  from the initialisation, Adam's element-wise steps and dropout's masked inputs (for `template`,
-  h * mask is in general not in S). Measured at initialisation (with the initial W1, b1 for h) and
+  from the initialisation, Adam's element-wise steps and dropout's masked inputs (for `template`, the
+  masked h is in general not in S). Measured at initialisation (with the initial W1, b1 for h) and
   after training (the trained ones), and for what training changed, (W~_trained - W~_init) (I - P)
   with the trained span; the table gives each one's range over the 4 splits.
 * Off-span output at test: for each test input x~_t, r_t = W~ (I - P) x~_t, the part of the test
@@ -73,10 +74,11 @@ Measures.
   dimensions 3-5 for every sponge, so its off-span weights include three columns no input, training
   or test, excites.)
 * Peak speed (m/s) and peak acceleration (m/s^2) of each generated test motion: the largest norm of
-  the first and second finite differences at 100 Hz (x[t+1] - x[t]) / dt and
-  (x[t+1] - 2 x[t] + x[t-1]) / dt^2, as the replay check computes them; median and range over the 20.
-* Refused: the replay plan check `check_motion(robot, motion, default_limits(robot, **STUDY_LIMITS))`
-  (the study's limits: speed 0.25 m/s, acceleration 12 m/s^2, the box; nothing is played), out of 20.
+  the first and second finite differences at 100 Hz (x[t+1] - x[t]) / dt and (x[t+1] - 2 x[t] +
+  x[t-1]) / dt^2, as the replay check computes them; median and range over the 20.
+* Refused: the replay plan check `check_motion(robot, motion, default_limits(robot,
+  **STUDY_LIMITS))` (the study's limits: speed 0.25 m/s, acceleration 12 m/s^2, the box; nothing is
+  played), out of 20.
 * Motion RMSE (mm) of each generated motion to the test sponge's own demonstration over wipe frames
   300-1999 (the study's xyz endpoint), median over the 20: whether a configuration that is refused
   less still follows the sponge or only the mean demonstration (the `mean of training demos` row).
@@ -84,11 +86,12 @@ Reference rows: the test sponges' own demonstrations, the same through the low-p
 does to a motion the check accepts; its RMSE is the filter's own distortion), and the mean of each
 split's training demonstrations (what the decoder fits when it ignores z).
 
-Checks. The `template` row's 20 refusals are compared with registration 1's record of the same
-cases (docs/results/results.json, replicate 0, model `oracle`): the same limit, first frame over it
-and frame of the peak, and the peak within 1 % (the study batched these decoders with 28 others; the
-peaks differ in the third or fourth digit). Everything runs single-threaded (`torch_threads(1)`, as every replicate) and
-every seed is fixed: the script is deterministic (running it twice gives the same numbers).
+Checks. The `template` row's 20 refusals are compared with registration 1's record of the same cases
+(docs/results/results.json, replicate 0, model `oracle`): the same limit, first frame over it and
+frame of the peak, and the peak within 1 % (the study batched these decoders with 28 others; the
+peaks differ in the third or fourth digit). Everything runs single-threaded (`torch_threads(1)`, as
+every replicate) and every seed is fixed: the script is deterministic (three runs in separate
+processes, while it was written, gave identical numbers in every row they shared).
 """
 
 from __future__ import annotations
