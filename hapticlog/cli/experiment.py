@@ -210,6 +210,9 @@ def demo(
     from hapticlog.study.runner import run_cell
     from hapticlog.viz.comparison import write_force_profiles
 
+    from hapticlog.record.recorder import check_workers
+
+    check_workers(workers)  # before anything is made
     cell = CELLS["demo"]
     results = run_cell(cell, out, workers=workers, say=typer.echo)
     if results is None:  # run_cell returns None only for a plan
