@@ -205,12 +205,11 @@ def demo(
     results table and a Rerun recording of the force profiles."""
     import numpy as np
 
+    from hapticlog.record.recorder import check_workers
     from hapticlog.study.cells import CELLS
     from hapticlog.study.lab_report import demo_md
     from hapticlog.study.runner import run_cell
     from hapticlog.viz.comparison import write_force_profiles
-
-    from hapticlog.record.recorder import check_workers
 
     check_workers(workers)  # before anything is made
     cell = CELLS["demo"]
