@@ -23,6 +23,7 @@ from hapticlog.errors import HapticlogError
 from hapticlog.mcap.decode import FlatMessage, stamp_ns
 from hapticlog.mcap.messages import MAX_STEP_BACK_NS, QUATERNION_TOLERANCE
 from hapticlog.mcap.names import check_frame_id
+from hapticlog.plausibility import Limit, first_over, refusal
 
 # -- reading ------------------------------------------------------------------------------------
 
@@ -55,15 +56,12 @@ class RawStreams:
     tf_static: list[tuple[str, str, tuple, tuple]] = dataclasses.field(default_factory=list)  # parent, child, xyz, quat
 
 
-def refuse_above(stream: Stream, columns: slice, limit: float, what: str, unit: str, why: str) -> None:
-    """Refuse a stream with any |value| in `columns` above `limit`, naming the first such message."""
-    over = np.flatnonzero((np.abs(stream.values[:, columns]) > limit).any(axis=1))
-    if len(over):
-        worst = float(np.abs(stream.values[:, columns]).max())
-        raise HapticlogError(
-            f"topic {stream.topic} has {what} up to {worst:.4g} {unit} (the first over the limit at "
-            f"{stream.time_source} {int(stream.t_ns[over[0]])} ns); hapticlog refuses more than {limit:g} {unit} ({why})"
-        )
+def refuse_above(stream: Stream, limit: Limit) -> None:
+    """Refuse a stream with any |value| above `limit` (hapticlog.plausibility), naming the first such message."""
+    first = first_over(stream.values, limit)
+    if first is not None:
+        where = f"the first over the limit at {stream.time_source} {int(stream.t_ns[first])} ns"
+        raise HapticlogError(f"topic {stream.topic} has {refusal(limit, stream.values, where)}")
 
 
 def make_stream(topic: str, rows: list, values_of, width: int, notes: list[str], damaged: bool = False) -> Stream:

@@ -1,4 +1,4 @@
-"""The ROS 2 messages of hapticlog bags: the message types and their concatenated definitions as\nrosbag2 stores them in MCAP schemas, the 10 ms frame grid, and the plausibility limits of a\nreading (why each limit: docs/mcap.md)."""
+"""The ROS 2 messages of hapticlog bags: the message types and their concatenated definitions as\nrosbag2 stores them in MCAP schemas, the 10 ms frame grid and the\nquaternion and clock tolerances (the plausibility limits of a reading: hapticlog.plausibility)."""
 
 from __future__ import annotations
 
@@ -13,14 +13,6 @@ STRING_TYPE = "std_msgs/msg/String"
 TF_TYPE = "tf2_msgs/msg/TFMessage"
 
 FRAME_NS = 1_000_000_000 // FPS  # 10 ms
-MAX_POSITION_M = 10.0
-# Wrench plausibility, per component. Wrist F/T sensors saturate near their rated range (ATI flags
-# "out of range" at 105 % of the calibration): ATI Axia80-M20 (SI-500-20) 500 N Fx/Fy, 900 N Fz,
-# 20 N·m; Robotiq FT 300-S 300 N, 30 N·m; ATI Gamma SI-32-2.5 32 N. These limits are 10x the
-# largest of those, so no real reading reaches them, and far below float32's 3.4e38 (the
-# dataset's dtype), so a refused value can never have become inf. See docs/mcap.md.
-MAX_FORCE_N = 10_000.0
-MAX_TORQUE_NM = 1_000.0
 # How far from 1 a quaternion's norm may be (float32 round trips, 4-digit printouts) before it is
 # refused as not a rotation (an all-zero or unnormalised orientation).
 QUATERNION_TOLERANCE = 1e-3

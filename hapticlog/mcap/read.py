@@ -12,9 +12,6 @@ from hapticlog.errors import HapticlogError
 from hapticlog.mcap.clean import RawStreams, make_stream, refuse_above, refuse_non_unit_quaternions
 from hapticlog.mcap.decode import FAST_FLOATS, FlatMessage, fast_decode
 from hapticlog.mcap.messages import (
-    MAX_FORCE_N,
-    MAX_POSITION_M,
-    MAX_TORQUE_NM,
     POSE_TYPE,
     STRING_TYPE,
     TF_TYPE,
@@ -28,6 +25,7 @@ from hapticlog.mcap.ros_topics import (
     PHASE_TOPIC,
     TF_STATIC_TOPIC,
 )
+from hapticlog.plausibility import POSITION_LIMITS, WRENCH_LIMITS
 
 
 def _bag_files(path: Path) -> list[Path]:
@@ -256,27 +254,11 @@ def read_bag(
     if command_topic:
         command = make_stream(command_topic, rows[command_topic], pose_values, 3, notes, recovered)
         refuse_non_unit_quaternions(make_stream(command_topic, rows[command_topic], orientation_values, 4, []))
-    refuse_above(
-        wrench,
-        slice(0, 3),
-        MAX_FORCE_N,
-        "forces",
-        "N",
-        "beyond any wrist F/T sensor's range: a corrupt message or other units?",
-    )
-    refuse_above(
-        wrench,
-        slice(3, 6),
-        MAX_TORQUE_NM,
-        "torques",
-        "N·m",
-        "beyond any wrist F/T sensor's range: a corrupt message or other units?",
-    )
-    for stream in (pose, command):
-        if stream is not None:
-            refuse_above(
-                stream, slice(0, 3), MAX_POSITION_M, "positions", "m", "hapticlog expects metres: is it in millimetres?"
-            )
+    for limit in WRENCH_LIMITS:
+        refuse_above(wrench, limit)
+    for stream in [s for s in (pose, command) if s is not None]:
+        for limit in POSITION_LIMITS:
+            refuse_above(stream, limit)
 
     marks: list[tuple[int, str]] = []
     if phase is not None:
