@@ -102,7 +102,9 @@ def write_parquet_atomically(pq, table, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name("." + path.name + ".tmp")
     try:
-        pq.write_table(table, tmp, compression="snappy", use_dictionary=True)
+        # Page checksums (CRC32 per data page, in the file itself, so they travel with it through any
+        # copy): the readers verify them, so a flipped byte is refused instead of read as a value.
+        pq.write_table(table, tmp, compression="snappy", use_dictionary=True, write_page_checksum=True)
     except OSError as err:  # pyarrow's (a full disk) names no file: name it, and free the partial one
         tmp.unlink(missing_ok=True)
         raise _naming(err, path) from err

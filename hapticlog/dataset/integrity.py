@@ -87,7 +87,7 @@ def _open_parquet(path: Path, columns: Mapping[str, Any], lists_ok: bool = False
     import pyarrow.parquet as pq
 
     try:
-        pf = pq.ParquetFile(path)
+        pf = pq.ParquetFile(path, page_checksum_verification=True)  # the writer writes page checksums
     except Exception as err:  # pyarrow raises several types for a damaged file
         raise HapticlogError(f"{path} is damaged or truncated ({one_line(err)}); {RESTORE}") from None
     schema = pf.schema_arrow
@@ -350,7 +350,7 @@ def _episode_stats(meta_files: list[Path]) -> list[dict]:
     return [
         unflatten_dict({k: np.asarray(v) for k, v in row.items() if k.startswith("stats/")})["stats"]
         for path in meta_files
-        for row in pq.read_table(path).to_pylist()
+        for row in pq.read_table(path, page_checksum_verification=True).to_pylist()
     ]
 
 
@@ -365,7 +365,13 @@ def _complete_commit(root: Path, info: dict, commit: _Commit) -> tuple[dict, _Co
     pending = sorted(p for p in commit.leftovers if p.is_relative_to(root / "meta/episodes"))
     for k in range(len(pending), 0, -1):
         try:
-            rows = [r for p in pending[:k] for r in pq.read_table(p, columns=[*_EPISODE_COLUMNS, "tasks"]).to_pylist()]
+            rows = [
+                r
+                for p in pending[:k]
+                for r in pq.read_table(
+                    p, columns=[*_EPISODE_COLUMNS, "tasks"], page_checksum_verification=True
+                ).to_pylist()
+            ]
             total = max(r["episode_index"] for r in rows) + 1
             frames = max(r["dataset_to_index"] for r in rows)
             candidate = {**info, "total_episodes": total, "total_frames": frames, "splits": {"train": f"0:{total}"}}

@@ -76,7 +76,9 @@ def data_sponges(root: Path, total: int) -> list[Sponge]:
     by_episode: dict[int, tuple] = {}
     for path in sorted((root / "meta/episodes").glob("chunk-*/file-*.parquet")):
         try:
-            rows = pq.read_table(path, columns=["episode_index", lo_col, hi_col]).to_pylist()
+            rows = pq.read_table(
+                path, columns=["episode_index", lo_col, hi_col], page_checksum_verification=True
+            ).to_pylist()
         except Exception as err:  # pyarrow raises several types for a missing column or damaged file
             raise HapticlogError(f"{path}: no {SPONGE_KEY} statistics ({one_line(err)}); {RESTORE}") from None
         for row in rows:

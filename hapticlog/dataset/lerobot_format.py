@@ -200,7 +200,7 @@ def load_tasks(root: Path) -> dict[str, int]:
     """{task: task_index}: the rows of lerobot.datasets.io_utils.load_tasks, read with pyarrow."""
     import pyarrow.parquet as pq
 
-    table = pq.read_table(Path(root) / DEFAULT_TASKS_PATH).to_pydict()
+    table = pq.read_table(Path(root) / DEFAULT_TASKS_PATH, page_checksum_verification=True).to_pydict()
     return {task: int(index) for task, index in zip(table["task"], table["task_index"], strict=True)}
 
 

@@ -11,17 +11,21 @@ import numpy as np
 from hapticlog.dataset.files import FORMAT_VERSION, HAPTICLOG_META, KINDS, RESTORE, a_dataset, one_line, read_json
 from hapticlog.dataset.integrity import check_info, read_commit, read_task_names
 from hapticlog.dataset.labels import SPONGE_KEY, feature_kind, read_sponges
+from hapticlog.dataset.lerobot_format import DEFAULT_FEATURES
 from hapticlog.dataset.lerobot_recorded import align_frames, in_lerobot_alignment, lerobot_recorded_meta
 from hapticlog.episode import (
     ACTION_KEY,
     EXPLORATION_FRAMES,
     FEATURES,
     FORCE_KEY,
+    FPS,
     PHASES,
+    PRESS_FRAMES,
     STATE_KEY,
     Episode,
 )
 from hapticlog.errors import HapticlogError
+from hapticlog.plausibility import POSITION_LIMITS, WRENCH_LIMITS, first_over, refusal
 from hapticlog.sponges import Sponge
 
 
@@ -41,14 +45,53 @@ def read_hapticlog_meta(root: str | Path) -> dict:
     if not path.exists():
         raise HapticlogError(f"{root} is a LeRobot dataset but was not recorded by hapticlog (no {HAPTICLOG_META})")
     meta = read_json(path)
-    if meta.get("kind") not in KINDS:
-        raise HapticlogError(f"{path} names an unknown dataset kind {meta.get('kind')!r}")
+    if not isinstance(meta, dict) or meta.get("kind") not in KINDS:
+        kind = meta.get("kind") if isinstance(meta, dict) else meta
+        raise HapticlogError(f"{path} names an unknown dataset kind {kind!r}")
+    check_recording(path, meta)
     if carried is not None and carried != meta["kind"]:
         raise HapticlogError(
             f"{path} says {a_dataset(meta['kind'])}, but the frames are {a_dataset(carried)} (meta/info.json, "
             f"{SPONGE_KEY}): the file does not belong to this dataset; delete it to use the kind in the data"
         )
     return meta
+
+
+# The types of the recording settings hapticlog reads back (resume checks, view, the study).
+_RECORDING_TYPES: dict[str, tuple[type, ...]] = {
+    "seed": (int,),
+    "robot": (str,),
+    "physics_hz": (int, float),
+    "table_height": (int, float),
+}
+
+
+def check_recording(path: Path, meta: dict) -> None:
+    """meta/hapticlog.json's format version and recording settings are what hapticlog wrote: one
+    check for every command, so `dataset info` refuses what an append would."""
+    version = meta.get("format_version")
+    if type(version) is not int or not 1 <= version <= FORMAT_VERSION:
+        raise HapticlogError(
+            f"{path}: format_version is {version!r}; this hapticlog reads versions 1..{FORMAT_VERSION}; {RESTORE}"
+        )
+    recording = meta.get("recording", {})
+    if not isinstance(recording, dict):
+        raise HapticlogError(f"{path}: recording is {recording!r}, not the recording settings; {RESTORE}")
+
+    def ok(value: object, types: tuple[type, ...]) -> bool:
+        return isinstance(value, types) and not isinstance(value, bool)
+
+    for key, types in _RECORDING_TYPES.items():
+        value = recording.get(key)
+        # a merge keeps a setting its sources disagree on as a list, one per source (dataset.edit)
+        values = value if isinstance(value, list) and "merged_from" in recording else [value]
+        if value is not None and not all(ok(v, types) for v in values):
+            want = " or ".join(t.__name__ for t in types)
+            raise HapticlogError(f"{path}: recording.{key} is {value!r}, not {a_type(want)}; {RESTORE}")
+
+
+def a_type(name: str) -> str:
+    return {"int": "an integer", "str": "a name", "int or float": "a number"}.get(name, name)
 
 
 class HapticDataset:
@@ -86,21 +129,28 @@ class HapticDataset:
         if kind is not None and hl_meta["kind"] != kind:
             raise HapticlogError(f"{root} is {a_dataset(hl_meta['kind'])}, but {a_dataset(kind)} is needed")
         info = read_json(root / "meta/info.json")
-        check_info(root, info, FEATURES, exact=False)
+        check_info(root, info, {**FEATURES, **DEFAULT_FEATURES}, exact=True)
         total = info["total_episodes"]
         if total == 0:
             raise HapticlogError(f"{root} holds no episodes")
         columns = {key: pa.list_(pa.float32(), FEATURES[key]["shape"][0]) for key in _FLOAT_KEYS}
-        columns |= dict.fromkeys(("episode_index", "frame_index", "task_index"), pa.int64())
+        columns |= dict.fromkeys(("episode_index", "frame_index", "index", "task_index"), pa.int64())
+        columns["timestamp"] = pa.float32()
+        if SPONGE_KEY in info["features"]:
+            columns[SPONGE_KEY] = pa.list_(pa.float32(), 3)
         commit = read_commit(root, info, columns, lists_ok=True)
         task_names = read_task_names(root)
         phase_of_task = np.array([PHASES.index(name) for name in task_names], dtype=np.int64)
         parts = [_read_frames(path, rows, list(columns), len(task_names)) for path, rows in commit.data_files.items()]
         cols = {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}
         cols["phase"] = phase_of_task[cols["task_index"]]
-        if in_lerobot_alignment(root):  # recorded by lerobot-record
-            cols = align_frames(cols, (FORCE_KEY, STATE_KEY))
         records, sponges = read_sponges(root, info)
+        if in_lerobot_alignment(root):  # recorded by lerobot-record: phases by frame number
+            cols = align_frames(cols, (FORCE_KEY, STATE_KEY, SPONGE_KEY))
+        else:
+            _check_phases(root, cols)
+        if SPONGE_KEY in cols:
+            _check_sponge_column(root, cols, sponges)
         return cls(root, hl_meta, info, cols, sponges, records)
 
     def _check_index(self, index: int) -> None:
@@ -145,6 +195,40 @@ class HapticDataset:
 
 
 _FLOAT_KEYS = (FORCE_KEY, STATE_KEY, ACTION_KEY)
+# LeRobot's own default tolerance_s (LeRobotDataset) for a timestamp against frame_index / fps
+TIMESTAMP_TOLERANCE_S = 1e-4
+
+
+def protocol_phases(frame_index: np.ndarray) -> np.ndarray:
+    """The phase of each frame number in hapticlog's protocol: press, lateral, then wipe."""
+    return np.searchsorted(np.array([PRESS_FRAMES, EXPLORATION_FRAMES]), frame_index, side="right")
+
+
+def _check_phases(root: Path, cols: dict[str, np.ndarray]) -> None:
+    """Every frame's task is its protocol phase: a meta/tasks.parquet whose indices were swapped
+    would otherwise relabel every frame without a trace."""
+    wrong = np.flatnonzero(cols["phase"] != protocol_phases(cols["frame_index"]))
+    if len(wrong):
+        j = wrong[0]
+        raise HapticlogError(
+            f"{root}: episode {cols['episode_index'][j]} frame {cols['frame_index'][j]} is labelled "
+            f"{PHASES[cols['phase'][j]]!r}, but hapticlog's protocol has {PHASES[protocol_phases(cols['frame_index'][j : j + 1])[0]]!r} "
+            f"there (frames 0-{PRESS_FRAMES - 1} press, {PRESS_FRAMES}-{EXPLORATION_FRAMES - 1} lateral, then wipe): "
+            f"meta/tasks.parquet or the data's task_index was edited; {RESTORE}"
+        )
+
+
+def _check_sponge_column(root: Path, cols: dict[str, np.ndarray], sponges: list[Sponge]) -> None:
+    """Every frame's `observation.sponge` is its episode's label (one sponge per episode)."""
+    labels = np.asarray([s.values for s in sponges], dtype=np.float32)[cols["episode_index"]]
+    wrong = np.flatnonzero((cols[SPONGE_KEY] != labels).any(axis=1))
+    if len(wrong):
+        j = wrong[0]
+        raise HapticlogError(
+            f"{root}: {SPONGE_KEY} at episode {cols['episode_index'][j]} frame {cols['frame_index'][j]} is "
+            f"{cols[SPONGE_KEY][j].tolist()}, not the episode's sponge {labels[j].tolist()} (one sponge per "
+            f"episode); {RESTORE}"
+        )
 
 
 def _read_frames(path: Path, rows: list[dict], columns: list[str], num_tasks: int) -> dict[str, np.ndarray]:
@@ -155,14 +239,14 @@ def _read_frames(path: Path, rows: list[dict], columns: list[str], num_tasks: in
     import pyarrow.parquet as pq
 
     try:
-        table = pq.read_table(path, columns=columns)
+        table = pq.read_table(path, columns=columns, page_checksum_verification=True)  # files.write_parquet_atomically
     except Exception as err:  # pyarrow raises several types for a damaged file
         raise HapticlogError(f"{path} is damaged or truncated ({one_line(err)}); {RESTORE}") from None
     cols = {}
-    for key in ("episode_index", "frame_index", "task_index"):
+    for key in ("episode_index", "frame_index", "index", "task_index", "timestamp"):
         cols[key] = table.column(key).to_numpy()
-    for key in _FLOAT_KEYS:
-        width = cast(int, FEATURES[key]["shape"][0])
+    for key in [k for k in (*_FLOAT_KEYS, SPONGE_KEY) if k in columns]:
+        width = cast(int, FEATURES[key]["shape"][0]) if key in FEATURES else 3
         column = table.column(key).combine_chunks()
         if pa.types.is_fixed_size_list(column.type):
             missing = column.is_null().to_numpy(zero_copy_only=False)  # a null row
@@ -182,18 +266,30 @@ def _read_frames(path: Path, rows: list[dict], columns: list[str], num_tasks: in
                 f"{cols['frame_index'][j]}; re-record or re-import that episode into a new dataset"
             )
         cols[key] = values.to_numpy().reshape(-1, width).astype(np.float32, copy=False)
-    order = np.lexsort((cols["frame_index"], cols["episode_index"]))
-    if not np.all(order == np.arange(len(order))):
-        cols = {k: v[order] for k, v in cols.items()}
     lengths = [r["length"] for r in rows]
     expected_episode = np.repeat([r["episode_index"] for r in rows], lengths)
     expected_frame = np.concatenate([np.arange(n) for n in lengths])
-    if not (
-        np.array_equal(cols["episode_index"], expected_episode) and np.array_equal(cols["frame_index"], expected_frame)
+    expected_index = np.arange(rows[0]["dataset_from_index"], rows[-1]["dataset_to_index"])
+    # In order, row for row: LeRobot slices an episode's frames by dataset_from_index..to_index, so
+    # shuffled rows would give it (and any tool) other frames than the metadata says.
+    for key, expected in (
+        ("episode_index", expected_episode),
+        ("frame_index", expected_frame),
+        ("index", expected_index),
     ):
+        if not np.array_equal(cols[key], expected):
+            j = int(np.argmax(cols[key] != expected)) if len(cols[key]) == len(expected) else 0
+            raise HapticlogError(
+                f"{path}: row {j} has {key} {cols[key][j] if len(cols[key]) else None}, but the episodes metadata puts "
+                f"{expected[j]} there (episodes {rows[0]['episode_index']}..{rows[-1]['episode_index']}): rows "
+                f"missing, added or out of order; {RESTORE}"
+            )
+    late = np.flatnonzero(np.abs(cols["timestamp"] - cols["frame_index"] / FPS) > TIMESTAMP_TOLERANCE_S)
+    if len(late):
+        j = late[0]
         raise HapticlogError(
-            f"{path}: its episode_index/frame_index columns do not match the episodes metadata "
-            f"(episodes {rows[0]['episode_index']}..{rows[-1]['episode_index']}); {RESTORE}"
+            f"{path}: timestamp {cols['timestamp'][j]:g} s at episode {cols['episode_index'][j]} frame "
+            f"{cols['frame_index'][j]} is not frame_index / {FPS} Hz ({cols['frame_index'][j] / FPS:g} s); {RESTORE}"
         )
     for key in _FLOAT_KEYS:
         bad = np.flatnonzero(~np.isfinite(cols[key]).all(axis=1))
@@ -203,6 +299,14 @@ def _read_frames(path: Path, rows: list[dict], columns: list[str], num_tasks: in
                 f"{path}: {key} is not finite (NaN or infinite) at episode {cols['episode_index'][j]} frame "
                 f"{cols['frame_index'][j]}; re-record or re-import that episode into a new dataset"
             )
+    for key, limits in ((FORCE_KEY, WRENCH_LIMITS), (STATE_KEY, POSITION_LIMITS), (ACTION_KEY, POSITION_LIMITS)):
+        for limit in limits:  # the same limits as a bag import (hapticlog.plausibility)
+            over = first_over(cols[key], limit)
+            if over is not None:
+                where = f"the first at episode {cols['episode_index'][over]} frame {cols['frame_index'][over]}"
+                raise HapticlogError(
+                    f"{path}: {key} has {refusal(limit, cols[key], where)}; re-record or re-import that episode"
+                )
     bad = np.flatnonzero((cols["task_index"] < 0) | (cols["task_index"] >= num_tasks))
     if len(bad):
         j = bad[0]

@@ -83,7 +83,7 @@ from hapticlog.dataset.lerobot_format import (
     tasks_table,
 )
 from hapticlog.dataset.lerobot_recorded import in_lerobot_alignment
-from hapticlog.dataset.reader import read_hapticlog_meta
+from hapticlog.dataset.reader import HapticDataset, read_hapticlog_meta
 from hapticlog.episode import (
     ACTION_KEY,
     FEATURES,
@@ -193,7 +193,10 @@ class HapticDatasetWriter:
         lock = WriterLock(root)
         try:
             remove_stale_workspaces(root, holding_lock=True)
-            for line in repair_commit(root, verify_for_append(root)).lines():
+            commit = verify_for_append(root)
+            if read_json(root / INFO_PATH)["total_episodes"]:
+                HapticDataset.open(root, kind)  # the committed frames pass every reader's value checks
+            for line in repair_commit(root, commit).lines():
                 print(f"hapticlog: {line}", file=sys.stderr)
             return cls(root, hl_meta, commit_every, lock)
         except BaseException:
