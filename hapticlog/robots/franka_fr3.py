@@ -119,6 +119,12 @@ class FrankaFR3Config(RobotConfig):
     ft_counts_per_torque: float = 1e6
     ft_yaw_deg: float = 0.0  # the sensor frame's rotation about the end-effector z axis, degrees
 
+    @property
+    def enforces_realtime(self) -> bool:
+        """libfranka's real-time requirement is enforced: `enforce`, or `auto` on a real arm (not
+        loopback). Where it is not (a simulator), the caller's thread scheduling is also kept."""
+        return self.realtime == "enforce" or (self.realtime == "auto" and not _is_loopback(self.host))
+
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.table_height is None:
@@ -250,8 +256,7 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         except ImportError as err:
             raise HapticlogError(f"franka_fr3 needs franky-control (pip install franky-control): {err}") from None
         c = self.config
-        enforce = c.realtime == "enforce" or (c.realtime == "auto" and not _is_loopback(c.host))
-        realtime = franky.RealtimeConfig.Enforce if enforce else franky.RealtimeConfig.Ignore
+        realtime = franky.RealtimeConfig.Enforce if c.enforces_realtime else franky.RealtimeConfig.Ignore
         _check_reachable(c.host)
         with self._faults("connecting"):
             arm = franky.Robot(c.host, realtime_config=realtime, relative_dynamics_factor=c.home_dynamics)
@@ -489,10 +494,7 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         raise ArmFault(f"franka_fr3 at {self.config.host}: {what}: {reason}; the motion was aborted")
 
     def _faults(self, doing: str):
-        relaxed = self.config.realtime == "ignore" or (
-            self.config.realtime == "auto" and _is_loopback(self.config.host)
-        )
-        return _FrankyFaults(self.config.host, doing, keep_scheduling=relaxed)
+        return _FrankyFaults(self.config.host, doing, keep_scheduling=not self.config.enforces_realtime)
 
 
 class _FrankyFaults:
