@@ -178,3 +178,34 @@ def test_the_writer_writes_page_checksums_that_catch_what_decoding_alone_does_no
         pytest.fail("no byte flip decoded silently: the case this test needs was not found")
     with pytest.raises(OSError, match="CRC checksum verification failed"):
         pq.read_table(copy, page_checksum_verification=True)
+
+
+def test_the_protocols_layouts_read_and_a_frame_out_of_its_place_is_refused(tmp_path):
+    """Exploration (press, lateral), demo (then wipe) and a replay of a recorded wipe (all wipe)
+    read; a wipe that stops wiping, or a press after frame 199, is refused."""
+    from hapticlog.dataset.writer import write_dataset
+    from hapticlog.episode import PHASES, Episode
+    from hapticlog.errors import HapticlogError
+    from hapticlog.sponges import GRID
+
+    def episode(phases: list[str]) -> Episode:
+        n = len(phases)
+        state = np.full((n, 3), 0.5)
+        return Episode(np.zeros((n, 6)), state, state, np.array([PHASES.index(p) for p in phases]))
+
+    layouts = {
+        "exploration": ["press"] * 200 + ["lateral"] * 200,
+        "demo": ["press"] * 200 + ["lateral"] * 200 + ["wipe"] * 100,
+        "wipe only": ["wipe"] * 300,
+    }
+    for name, phases in layouts.items():
+        root = write_dataset(tmp_path / name.replace(" ", "_"), "replay", [episode(phases)], [GRID["k1-f1"]])
+        assert HapticDataset.open(root).episode(0).tasks == phases, name
+    bad = {
+        "wipe then press": (["wipe"] * 100 + ["press"] * 100, "episode 0 frame 100 is labelled 'press'"),
+        "press past 199": (["press"] * 250 + ["lateral"] * 150, "episode 0 frame 200 is labelled 'press'"),
+    }
+    for name, (phases, needle) in bad.items():
+        root = write_dataset(tmp_path / name.replace(" ", "_"), "replay", [episode(phases)], [GRID["k1-f1"]])
+        with pytest.raises(HapticlogError, match=needle):
+            HapticDataset.open(root)

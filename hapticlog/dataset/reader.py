@@ -205,16 +205,22 @@ def protocol_phases(frame_index: np.ndarray) -> np.ndarray:
 
 
 def _check_phases(root: Path, cols: dict[str, np.ndarray]) -> None:
-    """Every frame's task is its protocol phase: a meta/tasks.parquet whose indices were swapped
-    would otherwise relabel every frame without a trace."""
-    wrong = np.flatnonzero(cols["phase"] != protocol_phases(cols["frame_index"]))
+    """Every frame's task follows the protocol: a press or lateral frame is at its protocol frame
+    number (0-199, 200-399), and once an episode is wiping it keeps wiping (a replay of a recorded
+    wipe is all wipe). Swapped indices in meta/tasks.parquet would otherwise relabel every frame
+    without a trace."""
+    phase, frame, episode = cols["phase"], cols["frame_index"], cols["episode_index"]
+    wipe = PHASES.index("wipe")
+    misplaced = (phase != wipe) & (phase != protocol_phases(frame))
+    same_episode = np.r_[False, episode[1:] == episode[:-1]]
+    backwards = same_episode & (phase < np.r_[phase[:1], phase[:-1]])
+    wrong = np.flatnonzero(misplaced | backwards)
     if len(wrong):
         j = wrong[0]
         raise HapticlogError(
-            f"{root}: episode {cols['episode_index'][j]} frame {cols['frame_index'][j]} is labelled "
-            f"{PHASES[cols['phase'][j]]!r}, but hapticlog's protocol has {PHASES[protocol_phases(cols['frame_index'][j : j + 1])[0]]!r} "
-            f"there (frames 0-{PRESS_FRAMES - 1} press, {PRESS_FRAMES}-{EXPLORATION_FRAMES - 1} lateral, then wipe): "
-            f"meta/tasks.parquet or the data's task_index was edited; {RESTORE}"
+            f"{root}: episode {episode[j]} frame {frame[j]} is labelled {PHASES[phase[j]]!r}, which hapticlog's "
+            f"protocol does not put there (frames 0-{PRESS_FRAMES - 1} press, {PRESS_FRAMES}-{EXPLORATION_FRAMES - 1} "
+            f"lateral, then wipe to the end): meta/tasks.parquet or the data's task_index was edited; {RESTORE}"
         )
 
 
