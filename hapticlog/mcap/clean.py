@@ -3,8 +3,12 @@
   `std_msgs/msg/String` phase topic that `episode_to_bag` writes. CDR messages with `ros2msg`
   schemas, as `ros2 bag record` writes them. The pose's orientation only turns a sensor-frame
   wrench into world axes (hapticlog.mcap.frames); the datasets hold xyz.
-* Time base: `header.stamp`. If every stamp of a topic is zero, that topic falls back to the
-  bag's log time (and a note says so); a topic with only *some* zero stamps is refused.
+* Time base: `header.stamp`. A stamp of 0 is a time like any other where a clock starting at 0
+  puts it (simulation time: `use_sim_time`, a simulator's /clock from 0): the topic's messages
+  stamped 0 all come, in the order recorded, before its first nonzero stamp, and that stamp is
+  within MAX_GAP_LIMIT_S (4 s, the longest --max-gap) of 0. Any other zero stamp is an unstamped
+  message and the topic is refused (no consistent time base). If every stamp of a topic is zero,
+  the topic is unstamped and falls back to the bag's log time (a note says so).
   Messages are sorted by stamp (stable sort; a note counts those that were out of order); a
   message repeating an earlier one (same stamp, same values) is dropped, two with the same stamp
   and different values are refused.
@@ -21,7 +25,7 @@ import numpy as np
 
 from hapticlog.errors import HapticlogError
 from hapticlog.mcap.decode import FlatMessage, stamp_ns
-from hapticlog.mcap.messages import MAX_STEP_BACK_NS, QUATERNION_TOLERANCE
+from hapticlog.mcap.messages import MAX_GAP_LIMIT_S, MAX_STEP_BACK_NS, QUATERNION_TOLERANCE
 from hapticlog.mcap.names import check_frame_id
 
 # -- reading ------------------------------------------------------------------------------------
@@ -66,6 +70,31 @@ def refuse_above(stream: Stream, columns: slice, limit: float, what: str, unit: 
         )
 
 
+def refuse_unstamped(topic: str, stamps: np.ndarray) -> None:
+    """Refuse a topic (not all of whose stamps are zero) with zero stamps that are not the start
+    of a clock at 0 (module doc): a zero after a nonzero stamp, in the order recorded, or zeros
+    followed by a first nonzero stamp more than MAX_GAP_LIMIT_S later (a driver publishing before
+    it had a clock, then stamping in another time base)."""
+    zero = stamps == 0
+    if not zero.any():
+        return
+    first = int(np.argmax(~zero))  # the first message with a nonzero stamp
+    start = int(stamps[first])
+    late = int(zero[first:].sum())
+    if late == 0 and 0 < start <= round(MAX_GAP_LIMIT_S * 1e9):
+        return  # a clock starting at 0: simulation time
+    why = (
+        f"{late} of them after its first nonzero stamp"
+        if late
+        else f"the first nonzero stamp is {start / 1e9:.3f} s, not a clock continuing from 0"
+    )
+    raise HapticlogError(
+        f"{int(zero.sum())} of {len(stamps)} messages on {topic} have a zero header.stamp, so the topic "
+        f"has no consistent time base ({why}; a stamp of 0 counts as a time only as the start of a clock "
+        f"at 0, before the topic's first nonzero stamp, at most {MAX_GAP_LIMIT_S:g} s)"
+    )
+
+
 def make_stream(topic: str, rows: list, values_of, width: int, notes: list[str], damaged: bool = False) -> Stream:
     if not rows:
         raise HapticlogError(f"topic {topic} has no messages{' before the damage' if damaged else ''}")
@@ -76,12 +105,8 @@ def make_stream(topic: str, rows: list, values_of, width: int, notes: list[str],
         t = log_times
         source = "log_time"
         notes.append(f"every header.stamp on {topic} is zero; used the bag's log time for that topic instead")
-    elif zero.any():
-        raise HapticlogError(
-            f"{int(zero.sum())} of {len(rows)} messages on {topic} have a zero header.stamp, so the topic "
-            "has no consistent time base"
-        )
     else:
+        refuse_unstamped(topic, stamps)
         t = stamps
         source = "header.stamp"
     frames = sorted({m.frame_id if isinstance(m, FlatMessage) else m.header.frame_id for _, m in rows})
