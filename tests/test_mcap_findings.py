@@ -5,7 +5,10 @@ hapticlog's own `export mcap`), and each failing before its fix:
 
 * a topic stamped in simulation time, its first header.stamp exactly 0, was refused as having "no
   consistent time base": it imports with header.stamp as its time base (zero stamps that are not
-  a clock starting at 0 are still refused).
+  a clock starting at 0 are still refused);
+* a 24 s demonstration without phase marks exited 0 as a 400-frame exploration, 1995 frames cut
+  with only a note: a recording that does not fit the kind hapticlog chose (by length, by the
+  bag's own metadata, or by the dataset at --root) is refused in one line naming the options.
 """
 
 from __future__ import annotations
@@ -15,10 +18,16 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from cli_refusals import refused
+import pytest
+from cli_refusals import refused, runner
 
+from hapticlog.cli import app
 from hapticlog.dataset.reader import HapticDataset
+from hapticlog.dataset.writer import write_dataset
+from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, PHASES, Episode, exploration_phases
 from hapticlog.mcap.messages import POSE_MSGDEF, POSE_TYPE, WRENCH_MSGDEF, WRENCH_TYPE
+from hapticlog.mcap.write import episode_to_bag
+from hapticlog.sponges import GRID
 
 HAPTICLOG = Path(sys.executable).with_name("hapticlog")
 T0 = 1_700_000_000_000_000_000  # wall-clock log times, ns
@@ -28,6 +37,10 @@ FRAME = 10_000_000  # 10 ms
 def hapticlog(*args) -> subprocess.CompletedProcess:
     """`hapticlog ARGS` as a user types it (PYTHONPATH inherited: this checkout's code)."""
     return subprocess.run([str(HAPTICLOG), *map(str, args)], capture_output=True, text=True, timeout=300)
+
+
+def errors(proc: subprocess.CompletedProcess) -> list[str]:
+    return [line for line in proc.stderr.splitlines() if line.startswith("hapticlog: error:")]
 
 
 def _header(t: int) -> dict:
@@ -101,3 +114,139 @@ def test_zero_stamps_that_are_no_clock_starting_at_0_are_still_refused(tmp_path)
         "the first nonzero stamp is 1700000000.010 s, not a clock continuing from 0",
     )
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+# -- 2: the kind ---------------------------------------------------------------------------------
+
+
+def demo_episode(contact: int = 5) -> Episode:
+    """A 2400-frame demonstration: no force before `contact` (the approach), ~10 N after."""
+    n = DEMO_FRAMES
+    t = np.arange(n) / 100
+    force = np.zeros((n, 6))
+    force[contact:, 2] = -10.0 - np.sin(t[contact:])
+    force[:, 0] = 0.3 * np.sin(2 * np.pi * 0.2 * t)
+    state = np.stack([0.45 + 0.05 * np.sin(2 * np.pi * 0.25 * t), 0.02 * np.cos(t), 0.30 - 0.002 * t], 1)
+    phase = np.concatenate([exploration_phases(), np.full(n - EXPLORATION_FRAMES, PHASES.index("wipe"))])
+    return Episode(force, state, state + 1e-3, phase)
+
+
+@pytest.fixture(scope="module")
+def demo24(tmp_path_factory) -> tuple[Path, Episode]:
+    """A 24 s demonstration bag without phase marks (hapticlog's writer, no phase topic, no kind in
+    its metadata), as a ROS recording is: the contact rule finds the press 5 frames in."""
+    ep = demo_episode()
+    bag = episode_to_bag(ep, tmp_path_factory.mktemp("bags") / "demo24.mcap", phase_topic=None, start_time_ns=T0)
+    return bag, ep
+
+
+def test_a_24_s_demonstration_is_refused_not_cut_to_an_exploration(demo24, tmp_path):
+    """Before: exit 0, "imported ... as exploration episode 0 (400 frames)", and "note: dropped
+    1995 frames (19.95 s) after the exploration episode" the only hint."""
+    bag, ep = demo24
+    root = tmp_path / "ds"
+    proc = hapticlog("import", "mcap", bag, "--root", root, "--sponge", "k1-f1")
+    assert proc.returncode == 2, proc.stdout
+    (line,) = errors(proc)
+    for needle in (
+        "holds 2395 frames (23.95 s) from the exploration start (first contact (|fz| > 1 N), 0.05 s)",
+        "1995 frames (19.95 s) more than an exploration",
+        "--kind exploration",
+        "--kind demo with --explore-start S",
+        "a demonstration fits only with --explore-start 0",
+    ):
+        assert needle in line, line
+    assert not root.exists()
+    # the options it names work: the demonstration, every frame ...
+    proc = hapticlog("import", "mcap", bag, "--root", root, "--sponge", "k1-f1", "--explore-start", "0")
+    assert proc.returncode == 0, proc.stderr
+    assert "as demo episode 0 (2400 frames)" in proc.stdout
+    got = HapticDataset.open(root).episode(0)
+    for field in ("force", "state", "action", "phase"):
+        np.testing.assert_array_equal(getattr(got, field), getattr(ep, field), err_msg=field)
+    # ... or, said explicitly, only the exploration (a kind given is followed, the cut noted)
+    proc = hapticlog("import", "mcap", bag, "--root", tmp_path / "ex", "--sponge", "k1-f1", "--kind", "exploration")
+    assert proc.returncode == 0, proc.stderr
+    assert "as exploration episode 0 (400 frames)" in proc.stdout and "dropped 1995 frames" in proc.stderr
+
+
+def test_a_demonstration_is_not_cut_to_fit_an_exploration_dataset(demo24, tmp_path):
+    """`--kind auto` takes the kind of the dataset at --root; before, a demonstration bag went into
+    an exploration dataset cut to 400 frames without a word."""
+    bag, _ = demo24
+    root = tmp_path / "explorations"
+    write_bag(tmp_path / "ex.mcap", T0 + np.arange(500) * FRAME)
+    assert (
+        runner.invoke(
+            app, ["import", "mcap", str(tmp_path / "ex.mcap"), "--root", str(root), "--sponge", "k1-f1"]
+        ).exit_code
+        == 0
+    )
+    refused(
+        ["import", "mcap", bag, "--root", root, "--sponge", "k1-f1"],
+        "1995 frames (19.95 s) more than an exploration",
+        "the kind of the dataset at --root (exploration) makes it an exploration",
+        "--kind exploration to keep only the 400 exploration frames in this dataset",
+        "demo dataset's --root",
+    )
+    # a demonstration whose phase topic names the wipe, too
+    full = episode_to_bag(demo_episode(), tmp_path / "marked.mcap", start_time_ns=T0)
+    refused(
+        ["import", "mcap", full, "--root", root, "--sponge", "k1-f1"],
+        "the recording names a wipe (it is a demonstration)",
+        "--kind exploration",
+    )
+    assert HapticDataset.open(root).num_episodes == 1
+
+
+def _trimmed(src: Path, out: Path, frames: int) -> Path:
+    """`src` with only its first `frames` frames, schemas, channels and metadata kept: what
+    `mcap filter --end` or a shorter `ros2 bag play | record` leaves of an exported bag."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(src, "rb") as f, open(out, "wb") as g:
+        reader = make_reader(f)
+        writer = Writer(g)
+        writer.start(profile="ros2", library="test")
+        for record in reader.iter_metadata():
+            writer.add_metadata(record.name, dict(record.metadata))
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        end = None
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            end = message.log_time + frames * FRAME if end is None else end
+            if message.log_time >= end:
+                break
+            if schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schemas[schema.id], dict(channel.metadata)
+                )
+            writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time)
+        writer.finish()
+    return out
+
+
+def test_a_bag_whose_metadata_names_another_kind_is_refused(tmp_path):
+    """An `export mcap --no-phase` demonstration cut to 7 s: its metadata says demo, 2400 frames.
+    Before: a note that the metadata does not match, then exit 0 as a 400-frame exploration."""
+    src = write_dataset(tmp_path / "src", "demo", [demo_episode(contact=0)], [GRID["k2-f1"]])
+    bag = tmp_path / "demo.mcap"
+    assert (
+        runner.invoke(app, ["export", "mcap", str(src), "--episode", "0", "--out", str(bag), "--no-phase"]).exit_code
+        == 0
+    )
+    cut = _trimmed(bag, tmp_path / "cut.mcap", 700)
+    refused(
+        ["import", "mcap", cut, "--root", tmp_path / "ds"],
+        "the bag's hapticlog metadata says it is a demo episode of 2400 frames, but it holds 700 frames",
+        "and --kind auto makes it an exploration",
+        "--kind exploration",
+        "--kind demo with --explore-start S",
+        "too short for a demonstration",
+    )
+    result = runner.invoke(app, ["import", "mcap", str(cut), "--root", str(tmp_path / "ds"), "--kind", "exploration"])
+    assert result.exit_code == 0, (result.output, result.exception)
+    assert HapticDataset.open(tmp_path / "ds").episode(0).phase.tolist() == exploration_phases().tolist()

@@ -76,7 +76,10 @@ def import_mcap(
         False, "--no-command-topic", help="Read no command topic: action[t] = measured position at t+1."
     ),
     kind: str = typer.Option(
-        "auto", "--kind", help="demo | exploration | auto (the existing dataset's kind, else demo if long enough)."
+        "auto",
+        "--kind",
+        help="demo | exploration | auto (the existing dataset's kind, else demo if long enough; a recording "
+        "that does not fit the kind chosen is refused, naming the options, never cut).",
     ),
     explore_start: float | None = typer.Option(
         None, "--explore-start", help="Exploration start, seconds from the start of the topics' overlap."
@@ -131,15 +134,14 @@ def import_mcap(
     from hapticlog.dataset.writer import HapticDatasetWriter
 
     existing = (root / HAPTICLOG_META).exists()
+    dataset_kind = None
     if existing:
         dataset_kind = read_hapticlog_meta(root)["kind"]
         if dataset_kind not in ("exploration", "demo"):
             raise HapticlogError(
                 f"{root} is {a_dataset(dataset_kind)}; MCAP bags import into exploration or demo datasets"
             )
-        if kind == "auto":
-            kind = dataset_kind
-        elif kind != dataset_kind:
+        if kind not in ("auto", dataset_kind):
             raise HapticlogError(f"{root} is {a_dataset(dataset_kind)}, but --kind {kind} was given")
 
     result = convert_bag(
@@ -157,6 +159,7 @@ def import_mcap(
         max_gap=max_gap,
         recover=recover,
         sensor_to_tool=sensor_to_tool,
+        dataset_kind=dataset_kind,  # what --kind auto takes, checked against the recording
     )
     if the_sponge is None:
         the_sponge = result.bag_sponge()

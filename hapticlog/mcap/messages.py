@@ -31,6 +31,11 @@ MAX_STAMP_NS = (2**31 - 1) * 1_000_000_000 + 999_999_999
 # --max-gap above a whole exploration (4 s) would interpolate across more than an episode.
 MAX_GAP_LIMIT_S = EXPLORATION_FRAMES / FPS
 KINDS = ("auto", "exploration", "demo")
+# A kind hapticlog chose (`--kind auto`, or the kind of the dataset at --root) is an exploration
+# only while fewer frames than this follow the exploration: a recording holding 4 s or more after
+# it is not an exploration with some slack but something else (most often a demonstration whose
+# start the contact rule put late, or a cut one), and it is refused naming the options, not cut.
+MAX_UNSAID_TAIL_FRAMES = EXPLORATION_FRAMES
 
 # ROS 2 (Humble/Jazzy) concatenated message definitions, as rosbag2 stores them in MCAP schemas.
 _SEP = "=" * 80 + "\n"

@@ -4,8 +4,10 @@
   --no-phase`) puts it, else at the first frame whose |fz| exceeds `contact_threshold` (N; the
   sensor must be tared). A demonstration adds 2000 wipe frames starting at `demo_start` if given,
   else at the first `wipe` on the phase topic (or the metadata's), else right after the
-  exploration. Kind "auto" means demo when
-  the bag is long enough for one (or names a wipe start), exploration otherwise.
+  exploration. Kind "auto" means the dataset's kind, else demo when the bag is long enough for
+  one (or names a wipe start), exploration otherwise; a kind chosen so that the recording
+  contradicts (4 s or more beyond an exploration, a wipe, the metadata's kind) is refused, naming
+  the options, not cut (`_refuse_unsaid_kind`).
 * Checks: each topic keeps one frame_id; the wrench and pose frame_ids must be equal unless both
   are given explicitly; |position| <= 10 m (else probably millimetres); no NaN/inf.\n"""
 
@@ -30,7 +32,7 @@ from hapticlog.episode import (
 from hapticlog.errors import HapticlogError
 from hapticlog.mcap.clean import RawStreams
 from hapticlog.mcap.frames import SENSOR_TO_TOOL_FLAG, mount_from_tf_static, parse_sensor_to_tool, wrench_to_world
-from hapticlog.mcap.messages import FRAME_NS, KINDS
+from hapticlog.mcap.messages import FRAME_NS, KINDS, MAX_UNSAID_TAIL_FRAMES
 from hapticlog.mcap.read import read_bag
 from hapticlog.mcap.resample import Resampled, check_max_gap, resample
 from hapticlog.mcap.ros_topics import (
@@ -82,6 +84,65 @@ def _frame_at(seconds: float, flag: str, n: int) -> int:
     return k
 
 
+AFTER_EXPLORATION = "right after the exploration"  # the wipe start rule when nothing names one
+
+
+def _demo_fits(n: int) -> str:
+    """Where a demonstration fits in `n` frames, said in the option that puts it there."""
+    if n > DEMO_FRAMES:
+        return f"a demonstration fits with --explore-start from 0 to {(n - DEMO_FRAMES) / FPS:.2f}"
+    if n == DEMO_FRAMES:
+        return "a demonstration fits only with --explore-start 0"
+    return f"the whole recording ({n} frames, {n / FPS:.2f} s) is too short for a demonstration ({DEMO_FRAMES})"
+
+
+def _refuse_unsaid_kind(
+    kind: str,
+    n: int,
+    e: int,
+    how: str,
+    names_a_wipe: bool,
+    dataset_kind: str | None,
+    bag_layout: tuple[str, int] | None,
+) -> None:
+    """Refuse a kind hapticlog chose (auto, or the dataset's at --root) that the recording
+    contradicts, rather than cut it: the bag's metadata names another kind; or an exploration
+    from a recording that names a wipe, or holds MAX_UNSAID_TAIL_FRAMES (4 s) or more after the
+    exploration. One line: what was found, then the options that say what it is."""
+    have, tail = n - e, n - e - EXPLORATION_FRAMES
+    chose = f"the kind of the dataset at --root ({dataset_kind})" if dataset_kind else "--kind auto"
+    found = f"{have} frames ({have / FPS:.2f} s) from the exploration start ({how}, {e / FPS:.2f} s)"
+    fits = _demo_fits(n)
+    starts = "--explore-start S [--demo-start S] (seconds from the start of the overlap)"
+    keep = f"--kind exploration to keep only the {EXPLORATION_FRAMES} exploration frames"
+    if dataset_kind is None:
+        options = f"pass {keep}, or --kind demo with {starts}; {fits}"
+    elif dataset_kind == "exploration":
+        options = f"pass {keep} in this dataset, or import it into a demo dataset's --root"
+    else:
+        options = f"pass --kind demo with {starts} to import it into this dataset ({fits}), or import it into an exploration dataset's --root"
+    if bag_layout is not None and bag_layout[0] != kind:
+        said, frames = bag_layout
+        raise HapticlogError(
+            f"the bag's hapticlog metadata says it is a {said} episode of {frames} frames, but it holds {found}, "
+            f"and {chose} makes it {'an' if kind == 'exploration' else 'a'} {kind}; hapticlog does not guess "
+            f"which is right: {options}"
+        )
+    if kind != "exploration":
+        return
+    if names_a_wipe:
+        raise HapticlogError(
+            f"the recording names a wipe (it is a demonstration), but {chose} makes it an exploration, which "
+            f"would cut it to its first {EXPLORATION_FRAMES} frames; {options}"
+        )
+    if tail >= MAX_UNSAID_TAIL_FRAMES:
+        raise HapticlogError(
+            f"the recording holds {found}: {tail} frames ({tail / FPS:.2f} s) more than an exploration "
+            f"({EXPLORATION_FRAMES} frames), so it is not one, and {chose} makes it an exploration, which would "
+            f"cut them off; say what it is: {options}"
+        )
+
+
 def split_frames(
     res: Resampled,
     *,
@@ -91,11 +152,17 @@ def split_frames(
     contact_threshold: float = DEFAULT_CONTACT_THRESHOLD_N,
     phase_marks: Iterable[tuple[int, str]] = (),
     marks_from: str = "phase topic",
+    dataset_kind: str | None = None,
+    bag_layout: tuple[str, int] | None = None,
 ) -> tuple[Episode, str, dict, list[str]]:
     """Cut the resampled frames into an exploration (400) or demonstration (2400) episode.
 
     Returns (episode, kind, split description, notes). `explore_start`/`demo_start` are seconds
     from the first grid frame. `marks_from` names where `phase_marks` came from, for messages.
+    `dataset_kind`: the kind of the dataset the episode goes into, which `kind="auto"` takes.
+    `bag_layout`: (kind, frames) the bag's hapticlog metadata names. A kind chosen here (auto or
+    the dataset's) that the recording's length or metadata contradicts is refused, naming the
+    options that say what it is (`_refuse_unsaid_kind`); a kind given is followed.
     """
     if kind not in KINDS:
         raise HapticlogError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}")
@@ -126,6 +193,9 @@ def split_frames(
             )
         e, how = int(over[0]), f"first contact (|fz| > {contact_threshold:g} N)"
 
+    chosen = kind == "auto"  # the kind is hapticlog's choice, not the user's
+    if chosen and dataset_kind is not None:
+        kind = dataset_kind
     if kind == "exploration" and demo_start is not None:
         raise HapticlogError("--demo-start was given for an exploration, which has no wipe; drop it or use --kind demo")
     d: int | None = None
@@ -135,8 +205,6 @@ def split_frames(
         d, dhow = mark_frame("wipe"), marks_from
     if kind == "auto":
         kind = "demo" if d is not None or n - e >= DEMO_FRAMES else "exploration"
-    if kind == "demo" and d is None:
-        d, dhow = e + EXPLORATION_FRAMES, "right after the exploration"
 
     have = n - e
     if have < EXPLORATION_FRAMES:
@@ -144,6 +212,10 @@ def split_frames(
             f"the recording is too short: {have} frames ({have / FPS:.2f} s) from the exploration start "
             f"({how}, {e / FPS:.2f} s), an exploration needs {EXPLORATION_FRAMES} ({EXPLORATION_FRAMES / FPS:g} s)"
         )
+    if chosen:
+        _refuse_unsaid_kind(kind, n, e, how, d is not None and kind == "exploration", dataset_kind, bag_layout)
+    if kind == "demo" and d is None:
+        d, dhow = e + EXPLORATION_FRAMES, AFTER_EXPLORATION
     parts = [(e, e + EXPLORATION_FRAMES)]
     phases = [exploration_phases()]
     split = {"explore_start_frame": e, "explore_start_rule": how}
@@ -158,6 +230,7 @@ def split_frames(
                 f"the recording is too short for a demonstration: {max(n - d, 0)} wipe frames "
                 f"({max(n - d, 0) / FPS:.2f} s) from {d / FPS:.2f} s, a demonstration needs {WIPE_FRAMES} "
                 f"({WIPE_FRAMES / FPS:g} s); use --kind exploration to import only the exploration"
+                + (f" ({_demo_fits(n)})" if dhow == AFTER_EXPLORATION and how != "explore_start" else "")
             )
         parts.append((d, d + WIPE_FRAMES))
         phases.append(np.full(WIPE_FRAMES, PHASES.index("wipe")))
@@ -201,10 +274,12 @@ def convert_bag(
     max_gap: float = DEFAULT_MAX_GAP_S,
     recover: bool = False,
     sensor_to_tool: str | None = None,
+    dataset_kind: str | None = None,
 ) -> BagImport:
     """read_bag + frame checks + the wrench into world axes + resample + split_frames, with notes
     and provenance. `sensor_to_tool`: the sensor's mount `x,y,z,qx,qy,qz,qw` (hapticlog.mcap.frames),
-    used when the bag's /tf_static has none for the wrench's frame."""
+    used when the bag's /tf_static has none for the wrench's frame. `dataset_kind`: the kind of the
+    dataset the episode goes into (`kind="auto"` takes it, checked against the recording)."""
     check_max_gap(max_gap)
     raw = read_bag(
         path, wrench_topic, pose_topic, command_topic=command_topic, phase_topic=phase_topic, recover=recover
@@ -230,6 +305,8 @@ def convert_bag(
         contact_threshold=contact_threshold,
         phase_marks=marks,
         marks_from=marks_from,
+        dataset_kind=dataset_kind,
+        bag_layout=_kind_layout(raw.metadata) if phase_topic is not None else None,
     )
     meta = {
         "source_file": Path(path).name,
@@ -250,6 +327,25 @@ def convert_bag(
 METADATA_RULE = "bag's hapticlog metadata"
 
 
+def bag_layout(metadata: dict[str, dict[str, str]]) -> tuple[str, int] | None:
+    """(kind, frames) of the episode the bag's `hapticlog` metadata describes (what `export mcap`
+    writes), when it is 400 or 2400 frames (an exploration, or one followed by the wipe); else None."""
+    meta = metadata.get("hapticlog", {})
+    try:
+        frames, kind = json.loads(meta["frames"]), json.loads(meta["kind"])
+    except (KeyError, ValueError, TypeError):
+        return None
+    if frames not in (EXPLORATION_FRAMES, DEMO_FRAMES):
+        return None
+    return str(kind), frames
+
+
+def _kind_layout(metadata: dict[str, dict[str, str]]) -> tuple[str, int] | None:
+    """The metadata's (kind, frames) when it names an exploration or a demo: what the import's kind is checked against."""
+    layout = bag_layout(metadata)
+    return layout if layout is not None and layout[0] in ("exploration", "demo") else None
+
+
 def _phase_marks(raw: RawStreams, res: Resampled, phase_topic: str | None) -> tuple[list, str, list[str]]:
     """The phase marks to split by: the phase topic's; else, for a bag `export mcap --no-phase`
     wrote, its hapticlog metadata's layout (`frames` on the grid from frame 0: an exploration, or
@@ -257,13 +353,10 @@ def _phase_marks(raw: RawStreams, res: Resampled, phase_topic: str | None) -> tu
     `--ignore-phase-topic` (phase_topic None) ignores the metadata too."""
     if raw.phase_marks or phase_topic is None:
         return list(raw.phase_marks), "phase topic", []
-    meta = raw.metadata.get("hapticlog", {})
-    try:
-        frames, kind = json.loads(meta["frames"]), json.loads(meta["kind"])
-    except (KeyError, ValueError):
+    layout = bag_layout(raw.metadata)
+    if layout is None:
         return [], "phase topic", []
-    if frames not in (EXPLORATION_FRAMES, DEMO_FRAMES):
-        return [], "phase topic", []
+    kind, frames = layout
     rule = f"{METADATA_RULE} (kind {kind}, {frames} frames)"
     if len(res) != frames:  # not the file export wrote (cut or extended): fall back, and say so
         return [], "phase topic", [f"the {rule} does not match the {len(res)} frames it holds; split by contact"]
