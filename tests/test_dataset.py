@@ -248,7 +248,7 @@ def test_commit_point_is_replaced_atomically_and_damage_is_named(tmp_path, monke
     [
         ({"robot": "pybullet_iiwa"}, "pybullet_iiwa"),
         ({"robot": "franka_fr3", "table_height": 0.7}, "franka_fr3"),
-        ({"source": "mcap", "wrench_topic": "/ft"}, "mcap"),
+        ({"source": "mcap", "wrench_topic": "/ft"}, "unknown"),  # an import source is not a robot (issue 25)
         (None, "unknown"),
     ],
 )

@@ -8,11 +8,14 @@ hapticlog's own `export mcap`), and each failing before its fix:
   a clock starting at 0 are still refused);
 * a 24 s demonstration without phase marks exited 0 as a 400-frame exploration, 1995 frames cut
   with only a note: a recording that does not fit the kind hapticlog chose (by length, by the
-  bag's own metadata, or by the dataset at --root) is refused in one line naming the options.
+  bag's own metadata, or by the dataset at --root) is refused in one line naming the options;
+* imported datasets got `robot_type` "mcap": it is the bag's metadata robot, `--robot-type`, or
+  "unknown".
 """
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -41,6 +44,10 @@ def hapticlog(*args) -> subprocess.CompletedProcess:
 
 def errors(proc: subprocess.CompletedProcess) -> list[str]:
     return [line for line in proc.stderr.splitlines() if line.startswith("hapticlog: error:")]
+
+
+def info(root: Path) -> dict:
+    return json.loads((root / "meta/info.json").read_text())
 
 
 def _header(t: int) -> dict:
@@ -250,3 +257,54 @@ def test_a_bag_whose_metadata_names_another_kind_is_refused(tmp_path):
     result = runner.invoke(app, ["import", "mcap", str(cut), "--root", str(tmp_path / "ds"), "--kind", "exploration"])
     assert result.exit_code == 0, (result.output, result.exception)
     assert HapticDataset.open(tmp_path / "ds").episode(0).phase.tolist() == exploration_phases().tolist()
+
+
+# -- 3: robot_type -------------------------------------------------------------------------------
+
+
+def test_robot_type_comes_from_the_bag_or_the_option_never_mcap(demo24, tmp_path):
+    """Before: every imported dataset's info.json said robot_type "mcap", and --robot-type did not exist."""
+    src = write_dataset(tmp_path / "src", "demo", [demo_episode()], [GRID["k1-f1"]], {"robot": "franka_fr3"})
+    bag = tmp_path / "fr3.mcap"
+    assert hapticlog("export", "mcap", src, "--episode", "0", "--out", bag).returncode == 0
+    # the robot travels in the bag's hapticlog metadata, as the sponge does
+    proc = hapticlog("import", "mcap", bag, "--root", tmp_path / "back")
+    assert proc.returncode == 0, proc.stderr
+    assert info(tmp_path / "back")["robot_type"] == "franka_fr3"
+    # a ROS bag without it: --robot-type names the robot, else "unknown" (not the file format)
+    plain, _ = demo24
+    proc = hapticlog(
+        "import", "mcap", plain, "--root", tmp_path / "named", "--sponge", "k1-f1", "--explore-start", "0",
+        "--robot-type", "koch_follower",
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert info(tmp_path / "named")["robot_type"] == "koch_follower"
+    proc = hapticlog("import", "mcap", plain, "--root", tmp_path / "anon", "--sponge", "k1-f1", "--explore-start", "0")
+    assert proc.returncode == 0, proc.stderr
+    assert info(tmp_path / "anon")["robot_type"] == "unknown"
+
+
+def test_robot_type_refusals(tmp_path):
+    src = write_dataset(tmp_path / "src", "demo", [demo_episode()], [GRID["k1-f1"]], {"robot": "franka_fr3"})
+    bag = tmp_path / "fr3.mcap"
+    assert runner.invoke(app, ["export", "mcap", str(src), "--episode", "0", "--out", str(bag)]).exit_code == 0
+    refused(
+        ["import", "mcap", bag, "--root", tmp_path / "x", "--robot-type", "franka fr3"],
+        "--robot-type 'franka fr3' is not a robot type name",
+    )
+    # an episode of one robot is not appended to another robot's dataset, unless the option says so
+    refused(
+        ["import", "mcap", bag, "--root", src, "--robot-type", "koch_follower"],
+        "holds episodes of robot_type 'franka_fr3', but --robot-type names 'koch_follower'",
+        "--root",
+    )
+    other = write_dataset(tmp_path / "other", "demo", [demo_episode()], [GRID["k1-f1"]], {"robot": "pybullet_iiwa"})
+    refused(
+        ["import", "mcap", bag, "--root", other],
+        "holds episodes of robot_type 'pybullet_iiwa'",
+        "hapticlog metadata names 'franka_fr3'",
+        "--robot-type pybullet_iiwa",
+    )
+    result = runner.invoke(app, ["import", "mcap", str(bag), "--root", str(src)])  # the same robot: appended
+    assert result.exit_code == 0, (result.output, result.exception)
+    assert HapticDataset.open(src).num_episodes == 2

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import typer
 
+from hapticlog.dataset.robot_names import LEGACY_MCAP_ROBOT, UNKNOWN_ROBOT
 from hapticlog.errors import HapticlogError
 from hapticlog.mcap.ros_topics import (
     DEFAULT_COMMAND_TOPIC,
@@ -112,6 +113,12 @@ def import_mcap(
     recover: bool = typer.Option(
         False, "--recover", help="Import the messages before the damage of a truncated or corrupt file."
     ),
+    robot_type: str | None = typer.Option(
+        None,
+        "--robot-type",
+        help="The robot the bag was recorded on, the new dataset's LeRobot robot_type (e.g. franka_fr3); "
+        f"default: the robot in the bag's hapticlog metadata (`export mcap` writes it), else {UNKNOWN_ROBOT!r}.",
+    ),
 ) -> None:
     """Convert one ROS 2 MCAP bag into an episode and append it to a hapticlog dataset."""
     from hapticlog.mcap.messages import KINDS
@@ -126,6 +133,10 @@ def import_mcap(
 
     if kind not in KINDS:
         raise HapticlogError(f"unknown --kind {kind!r}; expected demo, exploration or auto")
+    from hapticlog.dataset.robot_names import check_robot_type
+
+    if robot_type is not None:
+        check_robot_type(robot_type, "--robot-type")
     from hapticlog.sponges import parse_one_sponge
 
     the_sponge = parse_one_sponge(sponge) if sponge is not None else None
@@ -165,9 +176,24 @@ def import_mcap(
         the_sponge = result.bag_sponge()
         if the_sponge is None:
             raise HapticlogError(f"{file} names no sponge (no hapticlog metadata): pass --sponge")
+    robot = robot_type if robot_type is not None else result.bag_robot()
+    if existing and robot is not None:
+        from hapticlog.dataset.files import read_json
+
+        held = read_json(root / "meta/info.json").get("robot_type")
+        if robot != held:
+            named = "--robot-type" if robot_type is not None else f"{file}'s hapticlog metadata"
+            raise HapticlogError(
+                f"{root} holds episodes of robot_type {held!r}, but {named} names {robot!r}: a dataset is one "
+                f"robot's; pass --robot-type {held} if the bag was recorded on it, or import it into another --root"
+            )
     for note in result.notes:
         typer.echo(f"note: {note}", err=True)
-    recording = {"source": "mcap", **{k: v for k, v in result.meta.items() if k.endswith("_topic")}}
+    recording = {
+        "source": "mcap",
+        **({"robot": robot} if robot is not None else {}),  # the dataset's robot_type (else UNKNOWN_ROBOT)
+        **{k: v for k, v in result.meta.items() if k.endswith("_topic")},
+    }
     with HapticDatasetWriter.open_or_create(root, result.kind, recording=recording, commit_every=1) as writer:
         index = writer.num_episodes
         writer.add_episode(result.episode, the_sponge, {"source": result.meta})
@@ -205,6 +231,9 @@ def export_mcap(
         check_start_ns(start, len(ep))
     sponge = dataset.sponges[episode]
     meta = {"dataset": str(root), "kind": dataset.kind, "episode": episode, "sponge": sponge.to_json()}
+    robot = dataset.info.get("robot_type")
+    if isinstance(robot, str) and robot not in (UNKNOWN_ROBOT, LEGACY_MCAP_ROBOT):  # what import takes back
+        meta["robot"] = robot
     episode_to_bag(
         ep,
         out,

@@ -84,6 +84,7 @@ from hapticlog.dataset.lerobot_format import (
 )
 from hapticlog.dataset.lerobot_recorded import in_lerobot_alignment
 from hapticlog.dataset.reader import read_hapticlog_meta
+from hapticlog.dataset.robot_names import UNKNOWN_ROBOT
 from hapticlog.episode import (
     ACTION_KEY,
     FEATURES,
@@ -471,9 +472,10 @@ def episode_stats_fast(buffer: dict[str, np.ndarray]) -> dict[str, dict[str, np.
 
 def robot_type_of(recording: dict | None) -> str:
     """LeRobot's `robot_type` of a new dataset: the robot that recorded it (`recording["robot"]`),
-    else the source it was imported from (`recording["source"]`, e.g. "mcap"), else "unknown"."""
+    else UNKNOWN_ROBOT ("unknown"). Not the source it was imported from: "mcap" is no robot, and
+    LeRobot's tools and `hapticlog dataset` read robot_type as the robot's name."""
     recording = recording or {}
-    return str(recording.get("robot") or recording.get("source") or "unknown")
+    return str(recording.get("robot") or UNKNOWN_ROBOT)
 
 
 def write_dataset(

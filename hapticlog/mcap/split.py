@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hapticlog.dataset.robot_names import NAME_RULE, is_robot_type
 from hapticlog.episode import (
     DEMO_FRAMES,
     EXPLORATION_FRAMES,
@@ -60,6 +61,11 @@ class BagImport:
         so a bag whose label is refused still imports with --sponge."""
         return bag_sponge(self.metadata, self.path)
 
+    def bag_robot(self) -> str | None:
+        """The robot (LeRobot robot_type) `export mcap` wrote into the bag's metadata, if any; read
+        only when asked for, so a bag whose robot is refused still imports with --robot-type."""
+        return bag_robot(self.metadata, self.path)
+
 
 def bag_sponge(metadata: dict[str, dict[str, str]], path: str | Path) -> Sponge | None:
     """The sponge in the bag's `hapticlog` metadata record (JSON, as `export mcap` writes it)."""
@@ -73,6 +79,23 @@ def bag_sponge(metadata: dict[str, dict[str, str]], path: str | Path) -> Sponge 
             f"{path}: the sponge in its hapticlog metadata ({text[:80]!r}) is not a sponge record ({err}); "
             "pass --sponge"
         ) from None
+
+
+def bag_robot(metadata: dict[str, dict[str, str]], path: str | Path) -> str | None:
+    """The robot in the bag's `hapticlog` metadata record (JSON text, as `export mcap` writes it)."""
+    text = metadata.get("hapticlog", {}).get("robot")
+    if text is None:
+        return None
+    try:
+        name = json.loads(text)
+    except ValueError:  # json.JSONDecodeError is one
+        name = None
+    if not is_robot_type(name):
+        raise HapticlogError(
+            f"{path}: the robot in its hapticlog metadata ({text[:80]!r}) is not a robot type name ({NAME_RULE}); "
+            "pass --robot-type NAME"
+        )
+    return name
 
 
 def _frame_at(seconds: float, flag: str, n: int) -> int:
