@@ -4,9 +4,10 @@
     .venv/bin/python scripts/bench_viz.py [--frames 2400] [--repeats 5]
 
 The loop logs exactly the time-varying data log_episode sends as columns (6 wrench channels, the
-phase, the normal force, the measured and commanded positions, one row per frame on `frame` and
-`time`). The columns side also logs log_episode's static entities (styles, paths, table, sponge,
-phase markers) and the loop side does not, so the ratio errs in the loop's favour. Both are timed to the end of `finish()` (flush + close), i.e. until the data is on disk.
+phase, the normal force, the measured and commanded positions, one row per frame on `frame_index`
+and `timestamp`, set per frame as lerobot-dataset-viz sets them). The columns side also logs
+log_episode's static entities (styles, paths, table, sponge, phase markers) and the loop side does
+not, so the ratio errs in the loop's favour. Both are timed to the end of `finish()` (flush + close), i.e. until the data is on disk.
 A warm-up run of each comes first (the first rerun call imports pandas, about a second).
 """
 
@@ -24,7 +25,7 @@ import rerun as rr
 from hapticlog.episode import EXPLORATION_FRAMES, FPS, PHASES, PRESS_FRAMES, WRENCH_NAMES, Episode
 from hapticlog.sponges import GRID
 from hapticlog.viz.episode_log import is_demonstration, log_episode
-from hapticlog.viz.stream import FRAME_TIMELINE, TIME_TIMELINE, finish, make_recording
+from hapticlog.viz.stream import FRAME_INDEX_TIMELINE, TIMESTAMP_TIMELINE, finish, make_recording
 
 
 def synthetic_episode(n: int, seed: int = 0) -> Episode:
@@ -42,8 +43,8 @@ def log_episode_per_sample(rec: rr.RecordingStream, ep: Episode, prefix: str) ->
     fz = WRENCH_NAMES.index("fz")
     demo = is_demonstration(ep)
     for i in range(len(ep)):
-        rec.set_time(FRAME_TIMELINE, sequence=i)
-        rec.set_time(TIME_TIMELINE, duration=i / FPS)
+        rec.set_time(FRAME_INDEX_TIMELINE, sequence=i)
+        rec.set_time(TIMESTAMP_TIMELINE, timestamp=float(np.float32(i / FPS)))
         for c, ch in enumerate(WRENCH_NAMES):
             rec.log(f"{prefix}/wrench/{ch}", rr.Scalars(float(ep.force[i, c])))
         rec.log(f"{prefix}/phase", rr.Scalars(float(ep.phase[i])))

@@ -29,10 +29,25 @@ from hapticlog.sponges import GRID, Sponge
 from hapticlog.viz.blueprints import comparison_blueprint, default_blueprint
 from hapticlog.viz.comparison import log_comparison
 from hapticlog.viz.episode_log import TABLE_MARGIN, log_episode, phase_runs, table_box
-from hapticlog.viz.stream import FRAME_TIMELINE, TIME_TIMELINE, finish, make_recording
+from hapticlog.viz.stream import FRAME_INDEX_TIMELINE, TIMESTAMP_TIMELINE, finish, make_recording
 from hapticlog.workspace import DEFAULT_TABLE_HEIGHT, TABLE_CENTRE_XY, TABLE_HALF_EXTENTS
 
-_SKIP = {"rerun.controls.RowId", FRAME_TIMELINE, TIME_TIMELINE}
+_SKIP = {"rerun.controls.RowId"}
+# What lerobot-dataset-viz logs (lerobot/scripts/lerobot_dataset_viz.py: `rr.set_time("frame_index",
+# sequence=...)`, `rr.set_time("timestamp", timestamp=...)`), as Arrow index columns in the file.
+LEROBOT_TIMELINES = {"frame_index": "int64", "timestamp": "timestamp[ns]"}
+
+
+def without_log_timelines(timelines: set[tuple[str, str]]) -> dict[str, str]:
+    """The timelines of rows logged with `rr.log`, less the two rerun adds to each (log_time, log_tick)."""
+    out = dict(timelines)
+    assert (out.pop("log_time"), out.pop("log_tick")) == ("timestamp[ns]", "int64")
+    return out
+
+
+def index_columns(rb) -> dict[str, str]:
+    """{timeline name: Arrow type} of a chunk's index (timeline) columns."""
+    return {f.name: str(f.type) for f in rb.schema if (f.metadata or {}).get(b"rerun:kind") == b"index"}
 
 
 class Rrd:
@@ -44,39 +59,39 @@ class Rrd:
         reader = RrdReader(path)
         self.num_blueprints = len(reader.blueprints())
         self.static: dict[tuple[str, str], list] = {}
+        self.timelines: dict[str, set[tuple[str, str]]] = defaultdict(set)  # entity -> (timeline, type)
         parts: dict[tuple[str, str], list] = defaultdict(list)
         for chunk in reader.store().stream():
             rb = chunk.to_record_batch()
             names = rb.schema.names
             entity = chunk.entity_path
+            indexes = index_columns(rb)
+            if not chunk.is_static:
+                self.timelines[entity] |= set(indexes.items())
             for name in names:
-                if name in _SKIP:
+                if name in _SKIP or name in indexes:
                     continue
                 values = rb.column(name).to_pylist()
                 if chunk.is_static:
                     self.static[(entity, name)] = values[-1]
                 else:
-                    frames = rb.column(FRAME_TIMELINE).to_numpy()
-                    times = rb.column(TIME_TIMELINE).cast("int64").to_numpy() if TIME_TIMELINE in names else None
+                    frames = rb.column(FRAME_INDEX_TIMELINE).to_numpy()
+                    times = rb.column(TIMESTAMP_TIMELINE).cast("int64").to_numpy()
                     parts[(entity, name)].append((frames, times, values))
-        self.temporal: dict[tuple[str, str], tuple[np.ndarray, np.ndarray | None, list]] = {}
+        self.temporal: dict[tuple[str, str], tuple[np.ndarray, np.ndarray, list]] = {}
         for key, chunks in parts.items():
             frames = np.concatenate([c[0] for c in chunks])
-            times = None if chunks[0][1] is None else np.concatenate([c[1] for c in chunks])
+            times = np.concatenate([c[1] for c in chunks])
             values = [v for c in chunks for v in c[2]]
             order = np.argsort(frames, kind="stable")
-            self.temporal[key] = (
-                frames[order],
-                None if times is None else times[order],
-                [values[i] for i in order],
-            )
+            self.temporal[key] = (frames[order], times[order], [values[i] for i in order])
 
     @property
     def entities(self) -> set[str]:
         return {e for e, _ in self.static} | {e for e, _ in self.temporal}
 
     def scalars(self, entity: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(frames, time ns, one float per row) of a Scalars column."""
+        """(frame_index, timestamp ns, one float per row) of a Scalars column."""
         frames, times, values = self.temporal[(entity, "Scalars:scalars")]
         assert all(len(v) == 1 for v in values), f"{entity}: expected one scalar per row"
         return frames, times, np.array([v[0] for v in values])
@@ -157,17 +172,38 @@ def test_demo_wrench_channels_have_2400_rows_equal_to_the_force(demo_rrd, demo):
         np.testing.assert_array_equal(values, demo.force[:, i].astype(np.float64))
 
 
-def test_time_timeline_is_frame_over_fps_in_exact_nanoseconds(demo_rrd):
+def lerobot_timestamps_ns(frames: np.ndarray) -> np.ndarray:
+    """The `timestamp` lerobot-dataset-viz gives frame k: the dataset's float32 timestamp k / FPS
+    (`batch["timestamp"][i].item()`) as rerun stores float seconds, round(1e9 s) ns."""
+    return np.round(1e9 * (frames / FPS).astype(np.float32).astype(np.float64)).astype(np.int64)
+
+
+def test_every_column_is_on_lerobots_timelines_only(explo_rrd, demo_rrd):
+    """frame_index (sequence) and timestamp (a timestamp, not a duration), as LeRobot's viewer logs
+    them; hapticlog's former `frame` and `time` are gone, so one episode has one set of timelines."""
+    for rrd in (explo_rrd, demo_rrd):
+        temporal = {e for e, _ in rrd.temporal}
+        assert len(temporal) >= 10
+        for entity in temporal:
+            assert dict(rrd.timelines[entity]) == LEROBOT_TIMELINES, entity
+
+
+def test_frame_k_has_frame_index_k_and_timestamp_k_over_fps(demo_rrd):
     frames, times, _ = demo_rrd.scalars("/demo/ep3/wrench/fz")
-    np.testing.assert_array_equal(times, frames * (1_000_000_000 // FPS))
-    assert times[-1] == (DEMO_FRAMES - 1) * 10_000_000  # 23.99 s
+    np.testing.assert_array_equal(frames, np.arange(DEMO_FRAMES))
+    # k / 100 s, to the float32 rounding of the dataset's timestamp column (under 1 us here) ...
+    assert np.abs(times - frames * (1_000_000_000 // FPS)).max() < 1_000
+    assert times[100] == 1_000_000_000 and times[-1] == 23_989_999_771  # 1 s; float32(23.99) s
+    # ... exactly the nanoseconds LeRobot's viewer gives the same frame (compared with its own file
+    # in test_timelines_match_lerobot_dataset_viz_frame_for_frame)
+    np.testing.assert_array_equal(times, lerobot_timestamps_ns(frames))
 
 
 def test_demo_logs_the_normal_force_against_time(demo_rrd, demo):
     frames, times, values = demo_rrd.scalars("/demo/ep3/normal_force")
     assert len(values) == DEMO_FRAMES
     np.testing.assert_array_equal(values, demo.force[:, WRENCH_NAMES.index("fz")].astype(np.float64))
-    np.testing.assert_array_equal(times, frames * 10_000_000)
+    np.testing.assert_array_equal(times, lerobot_timestamps_ns(frames))
 
 
 def test_measured_and_commanded_positions_per_frame(demo_rrd, demo):
@@ -308,7 +344,7 @@ def test_start_frame_shifts_both_timelines(tmp_path, exploration):
     rrd = write(tmp_path, lambda rec: log_episode(rec, exploration, None, start_frame=1000))
     frames, times, _ = rrd.scalars("/episode/wrench/fx")
     np.testing.assert_array_equal(frames, np.arange(1000, 1000 + EXPLORATION_FRAMES))
-    np.testing.assert_array_equal(times, frames * 10_000_000)
+    np.testing.assert_array_equal(times, lerobot_timestamps_ns(frames))
     frames, _, _ = rrd.temporal[("/episode/phase_state", "StateChange:state")]
     np.testing.assert_array_equal(frames, [1000, 1000 + PRESS_FRAMES])
 
@@ -467,6 +503,57 @@ def test_comparison_blueprint_views_point_at_logged_entities(tmp_path, demo, exp
             assert any(e == target or e.startswith(target + "/") for e in rrd.entities), (name, q, target)
 
 
+def _time_panel_timeline(path: Path) -> str:
+    from rerun.experimental import RrdReader
+
+    reader = RrdReader(path)
+    (bp,) = reader.blueprints()
+    found = []
+    for chunk in reader.store(store=bp).stream():
+        rb = chunk.to_record_batch()
+        if "TimePanelBlueprint:timeline" in rb.schema.names:
+            found += [v for v in rb.column("TimePanelBlueprint:timeline").to_pylist() if v]
+    assert found, "the blueprint names no timeline"
+    return found[-1][0] if isinstance(found[-1], list) else found[-1]
+
+
+@pytest.mark.parametrize("which", ["episode", "comparison"])
+def test_blueprints_open_on_the_timestamp_timeline(tmp_path, demo, which):
+    """The time panel shows a timeline the data is on (LeRobot's `timestamp`), not a removed one."""
+    path = tmp_path / f"{which}.rrd"
+    blueprint = default_blueprint("episode") if which == "episode" else comparison_blueprint()
+    rec = make_recording("hapticlog_test", path, blueprint=blueprint)
+    if which == "episode":
+        log_episode(rec, demo, SPONGE)
+    else:
+        log_comparison(rec, demo, demo)
+    finish(rec)
+    timeline = _time_panel_timeline(path)
+    assert timeline == TIMESTAMP_TIMELINE
+    assert all(timeline in dict(t) for t in Rrd(path).timelines.values())
+
+
+def test_replay_live_view_logs_on_the_same_timelines_and_values(tmp_path):
+    """`hapticlog replay --rrd`'s live rows (one rr.log per playback frame) sit on the columns'
+    frame_index and timestamp, so the live view and the replayed episode share one set."""
+    from hapticlog.cli.replay import _live_logger
+
+    def log(rec):
+        live = _live_logger(rec)
+        for i in (0, 3, 29, 2399):
+            obs = dict(zip(WRENCH_NAMES, [0, 0, float(i), 0, 0, 0], strict=True)) | {"x": 0.5, "y": 0.0, "z": 0.2}
+            live(i, np.array([0.5, 0.0, 0.2]), obs)
+
+    rrd = write(tmp_path, log)
+    frames, times, values = rrd.scalars("/live/normal_force")
+    np.testing.assert_array_equal(frames, [0, 3, 29, 2399])
+    np.testing.assert_array_equal(values, frames)
+    np.testing.assert_array_equal(times, lerobot_timestamps_ns(frames))
+    for entity in ("/live/normal_force", "/live/commanded", "/live/measured"):
+        assert without_log_timelines(rrd.timelines[entity]) == LEROBOT_TIMELINES, entity
+    assert times[2] == 289_999_992  # float32(0.29) s, as LeRobot's viewer has it (not 290 ms)
+
+
 def test_make_recording_needs_somewhere_to_send_data():
     with pytest.raises(ValueError, match="rrd_path"):
         make_recording("hapticlog_test")
@@ -516,6 +603,48 @@ def test_view_writes_the_requested_episode_to_rrd(tmp_path, dataset_dir):
     assert rrd.static[("/episode/sponge", "name")] == ["k2-f3"]
     assert ("/episode/table", "Boxes3D:centers") in rrd.static
     assert rrd.num_blueprints == 1
+
+
+def test_timelines_match_lerobot_dataset_viz_frame_for_frame(tmp_path, dataset_dir):
+    """LeRobot's own viewer on the same dataset episode: `lerobot-dataset-viz --save 1` writes its
+    .rrd, `hapticlog view` writes hapticlog's; both have the same timelines (names and kinds) and
+    give each frame the same frame_index and timestamp, checked on the frames themselves (LeRobot's
+    `action` and `state` at frame_index k are hapticlog's commanded and measured position at k).
+    LeRobot's file holds only action and state: no wrench (docs/lerobot.md)."""
+    import shutil
+    import subprocess
+    import sys
+
+    viz = shutil.which("lerobot-dataset-viz") or str(Path(sys.executable).with_name("lerobot-dataset-viz"))
+    out = tmp_path / "lerobot"
+    args = ["--repo-id", "hapticlog/demo_ds", "--root", str(dataset_dir), "--episode-index", "1"]
+    done = subprocess.run(
+        [viz, *args, "--save", "1", "--output-dir", str(out), "--num-workers", "0"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    (lerobot_path,) = out.glob("*.rrd")
+    result = run_cli("view", str(dataset_dir), "--episode", "1", "--rrd", str(tmp_path / "hapticlog.rrd"))
+    assert result.exit_code == 0, result.output
+    lerobot, ours = Rrd(lerobot_path), Rrd(tmp_path / "hapticlog.rrd")
+
+    assert {e for e, _ in lerobot.temporal} == {"/action", "/state"}  # what LeRobot's viewer shows
+    for entity in ("/action", "/state"):
+        assert without_log_timelines(lerobot.timelines[entity]) == LEROBOT_TIMELINES, entity
+    for entity, timelines in ours.timelines.items():  # send_columns rows: no log_time, log_tick
+        assert dict(timelines) == LEROBOT_TIMELINES, entity
+
+    frames, times, _ = lerobot.temporal[("/action", "Scalars:scalars")]
+    np.testing.assert_array_equal(frames, np.arange(DEMO_FRAMES))
+    for entity, theirs in (("/episode/commanded", "/action"), ("/episode/ee", "/state")):
+        our_frames, our_times, positions = ours.temporal[(entity, "Points3D:positions")]
+        their_frames, their_times, values = lerobot.temporal[(theirs, "Scalars:scalars")]
+        np.testing.assert_array_equal(our_frames, their_frames)
+        np.testing.assert_array_equal(our_times, their_times)
+        np.testing.assert_array_equal(np.array([p[0] for p in positions]), np.array(values, dtype=np.float32))
+    np.testing.assert_array_equal(ours.scalars("/episode/wrench/fz")[1], times)
 
 
 def test_view_out_of_range_episode_names_the_valid_range(dataset_dir, tmp_path):

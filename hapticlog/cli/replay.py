@@ -279,9 +279,10 @@ def _live_logger(rec):
     import rerun as rr
 
     from hapticlog.episode import xyz
+    from hapticlog.viz.stream import set_frame
 
     def log(i: int, commanded, obs: dict) -> None:
-        rec.set_time("frame", sequence=i)
+        set_frame(rec, i)  # playback frame i is the replayed episode's frame i (log_comparison's)
         rec.log("live/normal_force", rr.Scalars(obs["fz"]))
         rec.log("live/commanded", rr.Points3D([commanded], radii=0.004))
         rec.log("live/measured", rr.Points3D([xyz(obs)], radii=0.005))

@@ -1,11 +1,19 @@
-"""Rerun blueprints (the viewer's panel layout) for an episode and for a comparison."""
+"""Rerun blueprints (the viewer's panel layout) for an episode and for a comparison.
+
+Both open on the `timestamp` timeline (LeRobot's viewer's, hapticlog.viz.stream), which plays in
+real time; fps = FPS is the rate the viewer plays a sequence timeline at (`frame_index`, if chosen)."""
 
 from __future__ import annotations
 
 import rerun.blueprint as rrb
 
-from hapticlog.episode import WRENCH_NAMES
+from hapticlog.episode import FPS, WRENCH_NAMES
 from hapticlog.viz.episode_log import WRENCH_UNITS
+from hapticlog.viz.stream import TIMESTAMP_TIMELINE
+
+
+def time_panel() -> rrb.TimePanel:
+    return rrb.TimePanel(timeline=TIMESTAMP_TIMELINE, fps=FPS)
 
 
 def default_blueprint(prefix: str = "episode", *, demo: bool = True) -> rrb.Blueprint:
@@ -45,6 +53,7 @@ def default_blueprint(prefix: str = "episode", *, demo: bool = True) -> rrb.Blue
             ),
             column_shares=[3, 2],
         ),
+        time_panel(),
         collapse_panels=False,
     )
 
@@ -76,4 +85,5 @@ def comparison_blueprint(prefix: str = "comparison") -> rrb.Blueprint:
             ),
             column_shares=[3, 2],
         ),
+        time_panel(),
     )

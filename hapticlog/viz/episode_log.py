@@ -1,8 +1,9 @@
 """Logging hapticlog episodes to Rerun, whole columns at a time.
 
-Every per-frame quantity goes out in one `send_columns` call on two timelines, `frame` (sequence,
-the row index in the episode) and `time` (duration, frame / FPS seconds), so a 2400-frame
-demonstration logs in milliseconds; styling (series names, colours, the table, the paths) is logged
+Every per-frame quantity goes out in one `send_columns` call on two timelines, named and valued as
+LeRobot's viewer (lerobot-dataset-viz) logs them: `frame_index` (sequence, the frame's index in the
+episode) and `timestamp` (the dataset's timestamp, frame / FPS seconds; hapticlog.viz.stream), so a
+2400-frame demonstration logs in milliseconds; styling (series names, colours, the table, the paths) is logged
 once, statically. Nothing here loops over samples.
 
 Entity layout of `log_episode(rec, ep, sponge, prefix="episode")`:

@@ -1,6 +1,6 @@
 """Rerun recording streams for hapticlog: a stream to a viewer or an .rrd file (`make_recording`,
-checked first: `check_rrd_path`, `check_viewer_can_spawn`), flushed by `finish`, and the `frame`
-and `time` timelines every logged column uses."""
+checked first: `check_rrd_path`, `check_viewer_can_spawn`), flushed by `finish`, and the
+`frame_index` and `timestamp` timelines every logged column uses (LeRobot's viewer's, below)."""
 
 from __future__ import annotations
 
@@ -17,10 +17,15 @@ from hapticlog.episode import FPS
 from hapticlog.errors import HapticlogError
 from hapticlog.robots.display import require_display
 
-FRAME_TIMELINE = "frame"
-TIME_TIMELINE = "time"
-
-_NS_PER_FRAME = 1_000_000_000 // FPS
+# The timelines of LeRobot's own viewer (lerobot-dataset-viz, lerobot/scripts/lerobot_dataset_viz.py:
+# `rr.set_time("frame_index", sequence=...)`, `rr.set_time("timestamp", timestamp=...)`), with the
+# values it gives the same frame of the same episode, so a hapticlog recording and LeRobot's of one
+# episode line up frame for frame. hapticlog's former timelines added nothing but a second,
+# unaligned set, so neither is logged: `frame` had frame_index's numbers, and `time` (a duration)
+# the same instants as timestamp, only shown as elapsed seconds where a timestamp shows a 1970 date,
+# which the viewer's settings also show in seconds (Timestamp format: Seconds since Unix epoch).
+FRAME_INDEX_TIMELINE = "frame_index"  # sequence: the frame's index in its episode
+TIMESTAMP_TIMELINE = "timestamp"  # timestamp kind, seconds since the epoch = the frame's dataset timestamp
 
 
 def make_recording(
@@ -119,8 +124,19 @@ def finish(rec: rr.RecordingStream) -> None:
     rec.disconnect()
 
 
+def timestamp_ns(frames) -> np.ndarray:
+    """The `timestamp` of frames, in ns, as LeRobot's viewer logs it: the dataset's timestamp column
+    (float32 frame / FPS: hapticlog.dataset.writer, as LeRobot's own writer) given to rerun as float
+    seconds, which rerun turns into round(1e9 s) ns (rerun.time.to_nanos_since_epoch). So frame k
+    is at k / FPS s to float32's rounding (under 1 us for the first 32 s), not exactly at k * 10 ms:
+    exact values would miss LeRobot's by up to that on most frames, and a time cursor on LeRobot's
+    frame k would then show hapticlog's frame k - 1 wherever float32 rounded k / FPS down."""
+    seconds = (np.asarray(frames, dtype=np.int64) / FPS).astype(np.float32).astype(np.float64)
+    return np.round(1e9 * seconds).astype(np.int64)
+
+
 def time_indexes(n: int, start_frame: int = 0) -> list[rr.TimeColumn]:
-    """The `frame` and `time` index columns for `n` consecutive frames from `start_frame`."""
+    """The `frame_index` and `timestamp` index columns for `n` consecutive frames from `start_frame`."""
     frames = np.arange(start_frame, start_frame + n, dtype=np.int64)
     return indexes_at(frames)
 
@@ -128,6 +144,12 @@ def time_indexes(n: int, start_frame: int = 0) -> list[rr.TimeColumn]:
 def indexes_at(frames: np.ndarray) -> list[rr.TimeColumn]:
     frames = np.asarray(frames, dtype=np.int64)
     return [
-        rr.TimeColumn(FRAME_TIMELINE, sequence=frames),
-        rr.TimeColumn(TIME_TIMELINE, duration=(frames * _NS_PER_FRAME).astype("timedelta64[ns]")),
+        rr.TimeColumn(FRAME_INDEX_TIMELINE, sequence=frames),
+        rr.TimeColumn(TIMESTAMP_TIMELINE, timestamp=timestamp_ns(frames).astype("datetime64[ns]")),
     ]
+
+
+def set_frame(rec: rr.RecordingStream, frame: int) -> None:
+    """Put the following `rec.log` calls at one frame, on the same timelines and values as the columns."""
+    rec.set_time(FRAME_INDEX_TIMELINE, sequence=int(frame))
+    rec.set_time(TIMESTAMP_TIMELINE, timestamp=np.datetime64(int(timestamp_ns([frame])[0]), "ns"))
