@@ -33,7 +33,7 @@ import dataclasses
 import math
 
 import numpy as np
-from scipy.signal._sigtools import _linear_filter  # what signal.lfilter runs (scipy pinned by uv.lock)
+from scipy import signal
 
 from hapticlog.sponges import Sponge
 
@@ -115,10 +115,12 @@ class ContactModel:
         rows = np.concatenate((self._d[None], d if d.ndim > 1 else d[None]))
         e_all = self._scale * (rows / s.d_ref) ** s.n
         e = e_all[1:]
-        # h_i = a h_(i-1) + b (E_i - E_(i-1)) over the k samples: lfilter's kernel computes each step
-        # as b x_i + a h_(i-1), the same two products and one sum as the recursion (bit for bit);
-        # called directly, as the public wrapper's array-API dispatch costs more than the filtering.
-        h = _linear_filter(self._h_num, self._h_den, e - e_all[:-1], 0, self._a * self.h[None])[0]
+        # h_i = a h_(i-1) + b (E_i - E_(i-1)) over the k samples: lfilter computes each step as
+        # b x_i + a h_(i-1), the same two products and one sum as the recursion (bit for bit). With
+        # two denominator terms the public function hands its arguments unchanged to the kernel the
+        # lab called directly before (scipy.signal._sigtools._linear_filter), so the numbers are that
+        # kernel's; its checks cost ~8 us a call, ~5 % of a lab frame (docs/benchmarks.md).
+        h = signal.lfilter(self._h_num, self._h_den, e - e_all[:-1], axis=0, zi=self._a * self.h[None])[0]
         f = s.g * e + h + s.hc_damping * e * (rows[1:] - rows[:-1]) / self.dt
         self.h, self._d = h[-1], rows[-1]
         return np.maximum(f if d.ndim > 1 else f[0], 0.0)

@@ -23,7 +23,6 @@ import dataclasses
 
 import numpy as np
 from scipy import signal
-from scipy.signal._sosfilt import _sosfilt  # what signal.sosfilt runs (scipy pinned by uv.lock)
 
 from hapticlog.episode import FPS
 from hapticlog.errors import HapticlogError
@@ -140,11 +139,13 @@ class FTSensor:
         if self._sos is None:
             return y[-1]
         if self._zi is None:  # start at rest on the first sample, not from zero (no start-up transient)
-            self._zi = signal.sosfilt_zi(self._sos)[None] * y[0][:, None, None]  # (axes, sections, 2)
-        # sosfilt's own kernel, in place on (axes, samples) with the carried state: the public
-        # wrapper's checks and axis moves cost ~10x the filtering of one period's 10 samples.
-        x = np.ascontiguousarray(y.T)
-        _sosfilt(self._sos, x, self._zi)
+            self._zi = signal.sosfilt_zi(self._sos)[:, None] * y[0][None, :, None]  # (sections, axes, 2)
+        # The public function runs the kernel the lab called directly before
+        # (scipy.signal._sosfilt._sosfilt) on the same (axes, samples) copy and state, so the numbers
+        # are that kernel's; its checks and axis moves cost ~15x the filtering of one period's 10
+        # samples, ~60 us a call: lab_grade frames take ~1.3x as long as with the kernel called
+        # directly, the price of not depending on scipy's internals (docs/benchmarks.md).
+        x, self._zi = signal.sosfilt(self._sos, y.T, axis=-1, zi=self._zi)
         return x[:, -1]
 
     def output_noise_std(self) -> np.ndarray:
