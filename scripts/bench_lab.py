@@ -3,12 +3,14 @@ the reference implementation (the lab/sim scene modules as of REFERENCE, read fr
 current one, in this one process; and the scene's step alone (the lab simulation of one 100 Hz
 control frame: arm, contact, sensor), without the explore / player loops around it.
 
-    .venv/bin/python scripts/bench_lab.py [ROUNDS] [--sensor=lab_grade] [--profile]
+    .venv/bin/python scripts/bench_lab.py [ROUNDS] [--sensor=lab_grade] [--reference=REV] [--profile]
 
 Each round runs explore then replay_motion of the same demonstration on a fresh trial, once with each
 implementation (interleaved, so a busy neighbour on the shared machine slows both alike). Prints CPU
 seconds per explore + playback and per control frame for each, the ratio old / new, and checks that
 both returned the same readings (max |difference|). On a shared machine compare the CPU figures.
+--reference=REV compares with the same modules at another commit instead (scripts/bench_lab_scipy.py
+uses it for the lab before its filters went through scipy's public functions).
 """
 
 from __future__ import annotations
@@ -40,17 +42,17 @@ MODULES = (
 )
 
 
-def reference_modules() -> dict[str, types.ModuleType]:
+def reference_modules(rev: str = REFERENCE) -> dict[str, types.ModuleType]:
     loaded: dict[str, types.ModuleType] = {}
     for name in MODULES:
         path = name.replace(".", "/") + ".py"
         src = subprocess.run(
-            ["git", "-C", str(ROOT), "show", f"{REFERENCE}:{path}"], check=True, capture_output=True, text=True
+            ["git", "-C", str(ROOT), "show", f"{rev}:{path}"], check=True, capture_output=True, text=True
         ).stdout
         for other in loaded:  # point the old modules at each other, not at the current ones
             src = src.replace(f"from {other} import", f"from _reference.{other} import")
         module = types.ModuleType(f"_reference.{name}")
-        module.__file__ = f"{REFERENCE}:{path}"
+        module.__file__ = f"{rev}:{path}"
         sys.modules[module.__name__] = module
         exec(compile(src, module.__file__, "exec"), module.__dict__)
         loaded[name] = module
@@ -94,11 +96,10 @@ def run(robot, motion, trial: int) -> tuple[float, int, np.ndarray]:
     return cpu, frames, np.concatenate([ex.force, played.episode.force])
 
 
-def main(argv: list[str]) -> None:
-    args = [a for a in argv if not a.startswith("--")]
-    rounds = int(args[0]) if args else 3
-    sensor = next((a.split("=", 1)[1] for a in argv if a.startswith("--sensor=")), "lab_grade")
-    reference_modules()
+def compare(sensor: str, rounds: int, profile: bool = False) -> dict:
+    """Explore + playback on both implementations (reference_modules() loaded first), `rounds`
+    interleaved rounds after a warm-up: CPU seconds and frames of each, the scene's step alone, the
+    max |reading difference|, and the profile of the current one (or None)."""
     config = LabIiwaConfig(seed=3, sensor=sensor)
     robots = {"reference": ReferenceLabIiwa(config), "current": LabIiwa(config)}
     for robot in robots.values():
@@ -112,7 +113,7 @@ def main(argv: list[str]) -> None:
         run(robot, motion, 0)
     clocks = {name: StepClock(robot.scene) for name, robot in robots.items()}
     prof = None
-    if "--profile" in argv:
+    if profile:
         import cProfile
 
         prof = cProfile.Profile()
@@ -130,18 +131,30 @@ def main(argv: list[str]) -> None:
             cpu[name] += t
             frames[name] += n
         err = max(err, float(np.abs(out["reference"] - out["current"]).max()))
-    print(f"lab_iiwa, sensor {sensor}, k2-f2, {rounds} rounds of explore + {len(motion)}-frame playback")
-    for name in robots:
+    for robot in robots.values():
+        robot.disconnect()
+    step = {name: clock.seconds / clock.frames for name, clock in clocks.items()}
+    return {"cpu": cpu, "frames": frames, "step": step, "err": err, "motion_frames": len(motion), "profile": prof}
+
+
+def main(argv: list[str]) -> None:
+    args = [a for a in argv if not a.startswith("--")]
+    rounds = int(args[0]) if args else 3
+    sensor = next((a.split("=", 1)[1] for a in argv if a.startswith("--sensor=")), "lab_grade")
+    reference_modules(next((a.split("=", 1)[1] for a in argv if a.startswith("--reference=")), REFERENCE))
+    r = compare(sensor, rounds, "--profile" in argv)
+    cpu, frames, step, prof = r["cpu"], r["frames"], r["step"], r["profile"]
+    print(f"lab_iiwa, sensor {sensor}, k2-f2, {rounds} rounds of explore + {r['motion_frames']}-frame playback")
+    for name in cpu:
         print(
             f"  {name:9s}: {cpu[name] / rounds:6.3f} s CPU per explore + playback, "
             f"{1e3 * cpu[name] / frames[name]:.3f} ms per control frame; the scene's step alone "
-            f"{1e3 * clocks[name].seconds / clocks[name].frames:.3f} ms per control frame"
+            f"{1e3 * step[name]:.3f} ms per control frame"
         )
     print(f"  ratio reference / current, explore + playback: {cpu['reference'] / cpu['current']:.2f}")
-    step = {name: clock.seconds / clock.frames for name, clock in clocks.items()}
     print(f"  ratio reference / current, the scene's step: {step['reference'] / step['current']:.2f}")
     print(
-        f"  max |reading difference|: {err:.3g} (the episodes' float32 readings; tests/test_lab_speed.py checks float64)"
+        f"  max |reading difference|: {r['err']:.3g} (the episodes' float32 readings; tests/test_lab_speed.py checks float64)"
     )
     if prof is not None:
         import pstats
