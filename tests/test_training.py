@@ -1,4 +1,5 @@
-"""hapticlog.train / inference / `hapticlog train`: losses fall, frozen encoder, batched ==
+"""hapticlog.train / inference / `hapticlog train`: the first epoch's recorded losses equal the
+paper's formulas worked in numpy at the initial weights, losses fall, frozen encoder, batched ==
 separate, hand-written gradients == autograd, checkpoints reload identically, clear errors."""
 
 from __future__ import annotations
@@ -49,13 +50,74 @@ def encoder_dir(tmp_path_factory):
 
 
 def test_vae_loss_falls_and_history_is_saved(encoder_dir):
+    """The optimiser makes progress (a sanity check: what the loss is, is pinned by
+    test_first_epoch_losses_are_the_formulas_at_the_initial_weights), and every epoch's recorded
+    loss is its two recorded terms, beta * KL + reconstruction, with the paper's beta = 0.06."""
     hist = json.loads((encoder_dir / LOSS_HISTORY_FILE).read_text())
     loss = hist["loss"]["loss"]
     assert hist["stage"] == "pretrain" and len(loss) == 15
     assert loss[-1] < 0.85 * loss[0] and loss[-1] < min(loss[:5]), loss
+    parts = np.asarray(hist["loss"]["reconstruction"]) + 0.06 * np.asarray(hist["loss"]["kl"])
+    np.testing.assert_allclose(loss, parts, rtol=1e-5)
     assert (encoder_dir / LOSS_CURVE_FILE).stat().st_size > 1000
     policy, _, _ = load_checkpoint(encoder_dir)
     assert policy.config.stage == "pretrain"
+
+
+def _trainer_draws(seed: int, purpose: int, shape: tuple[int, ...], kind: str) -> np.ndarray:
+    """The first step's draws of a model's noise stream in hapticlog.train.core (its
+    reproducibility contract: SeedSequence([seed, purpose]), _NOISE_CHUNK steps drawn at once)."""
+    from hapticlog.train.core import _NOISE_CHUNK, _generator
+
+    draw = torch.randn if kind == "normal" else torch.rand
+    return draw((_NOISE_CHUNK, *shape), generator=_generator(seed, purpose))[0].numpy().astype(np.float64)
+
+
+def test_first_epoch_losses_are_the_formulas_at_the_initial_weights(tmp_path):
+    """One epoch of one full batch records the loss before the first update: at the seed's initial
+    weights (torch.manual_seed(seed), then the policy) with the trainer's first draws, the loss
+    computed here in numpy (float64) from the paper's formulas. Step 1: per exploration
+    0.06 * KL(N(mu, sigma^2) || N(0, I)) (summed over the 5 latent dimensions) + the squared error
+    summed over its 2400 inputs, z = mu + sigma * eps, inverted dropout 0.1 on z, ReLU output.
+    Step 2 from that encoder: the squared error of the motion decoder averaged over the 6000
+    outputs and the demonstrations."""
+    from hapticlog.train.api import scale_batch
+    from hapticlog.train.core import _generator
+    from lerobot_policy_haptic_lfd import HapticLfdConfig, HapticLfdPolicy
+
+    def weights(policy) -> dict[str, np.ndarray]:
+        return {k: v.detach().numpy().astype(np.float64) for k, v in policy.state_dict().items()}
+
+    def init(seed: int) -> dict[str, np.ndarray]:
+        torch.manual_seed(seed)
+        return weights(HapticLfdPolicy(HapticLfdConfig(device="cpu")))
+
+    f, m = synthetic(8, seed=6)
+    enc = pretrain(f, tmp_path / "enc", epochs=1, seed=5, batch_size=8, progress=False)
+    hist = json.loads((enc / LOSS_HISTORY_FILE).read_text())["loss"]
+    w = init(5)
+    x = scale_batch(load_checkpoint(enc)[1], f)[0].numpy().astype(np.float64)
+    x = x[torch.randperm(8, generator=_generator(5, 3)).numpy()]  # the epoch's order
+    eps, u = _trainer_draws(5, 1, (8, 5), "normal"), _trainer_draws(5, 2, (8, 5), "uniform")
+    h = x @ w["encoder.weight"].T + w["encoder.bias"]
+    mu, logvar = h[:, :5], h[:, 5:]
+    z = (mu + np.exp(0.5 * logvar) * eps) * (u >= 0.1) / 0.9
+    rec = np.maximum(z @ w["haptic_decoder.weight"].T + w["haptic_decoder.bias"], 0.0)
+    mse = ((rec - x) ** 2).sum(1).mean()
+    kl = (0.5 * (mu**2 + np.exp(logvar) - 1 - logvar).sum(1)).mean()
+    assert hist["kl"][0] == pytest.approx(kl, rel=1e-5)
+    assert hist["reconstruction"][0] == pytest.approx(mse, rel=1e-5)
+    assert hist["loss"][0] == pytest.approx(0.06 * kl + mse, rel=1e-5)
+
+    out = train_lfd(enc, f[:5], m[:5], tmp_path / "lfd", epochs=1, seed=3, progress=False)
+    motion_mse = json.loads((out / LOSS_HISTORY_FILE).read_text())["loss"]["motion_mse"]
+    trained, w0 = weights(load_checkpoint(enc)[0]), init(3)
+    xs, ys = scale_batch(load_checkpoint(out)[1], f[:5], m[:5])
+    h = xs.numpy().astype(np.float64) @ trained["encoder.weight"].T + trained["encoder.bias"]
+    eps, u = _trainer_draws(3, 11, (5, 5), "normal"), _trainer_draws(3, 12, (5, 5), "uniform")
+    z = (h[:, :5] + np.exp(0.5 * h[:, 5:]) * eps) * (u >= 0.1) / 0.9
+    pred = z @ w0["motion_decoder.weight"].T + w0["motion_decoder.bias"]
+    assert motion_mse[0] == pytest.approx(((pred - ys.numpy()) ** 2).mean(), rel=1e-5)
 
 
 def test_step2_freezes_the_encoder_bit_for_bit(encoder_dir, tmp_path):
