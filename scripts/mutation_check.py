@@ -390,7 +390,8 @@ def main() -> None:
         print("|---|---|---|---|")
         for m, verdict, failed, _ in rows:
             star = " (issue 24)" if m.issue else ""
-            print(f"| {m.name}{star} | `{m.file.rsplit('/', 1)[-1]}` | {verdict} | {failed} |")
+            name = m.name.replace("|", "\\|")  # a table cell: |f| must not split it
+            print(f"| {name}{star} | `{m.file.rsplit('/', 1)[-1]}` | {verdict} | {failed} |")
     else:
         width = max(len(m.name) for m in chosen) + 12
         for m, verdict, failed, seconds in rows:
