@@ -21,7 +21,7 @@ RECORD = [
     "--dataset.fps=100",
     "--dataset.episode_time_s=30",
     "--dataset.reset_time_s=0",
-    "--dataset.single_task=wipe",
+    "--dataset.single_task=Wipe the sponge",  # any task text: kept as the episode's task
     "--dataset.push_to_hub=false",
     "--dataset.video=false",
     "--play_sounds=false",
@@ -73,6 +73,30 @@ def test_a_lerobot_recording_reads_as_hapticlogs_own(recorded):
         timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+@pytest.mark.slow
+def test_a_task_text_is_kept_as_the_episodes_task(recorded):
+    """`--dataset.single_task="Wipe the sponge"` is the episode's task in LeRobot's data, and hapticlog's
+    commands read the recording (phases by frame number), not calling the task unknown."""
+    from lerobot.datasets import LeRobotDataset
+
+    from hapticlog.dataset.reader import HapticDataset, protocol_phases
+    from hapticlog.episode import PHASES
+
+    tmp, root, _ = recorded
+    assert list(LeRobotDataset("local/demos", root=root).meta.tasks.index) == ["Wipe the sponge"]
+    ep = HapticDataset.open(root, "demo").episode(0)
+    np.testing.assert_array_equal(ep.phase[:400], protocol_phases(np.arange(400)))
+    assert (ep.phase[400:] == PHASES.index("wipe")).all()
+    proc = subprocess.run(
+        [str(BIN / "hapticlog"), "view", str(root), "--rrd", str(tmp / "task.rrd")],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0 and "unknown task" not in proc.stderr, proc.stderr[-2000:]
 
 
 @pytest.mark.slow

@@ -37,6 +37,7 @@ from hapticlog.dataset.lerobot_format import (
     load_tasks,
     unflatten_dict,
 )
+from hapticlog.dataset.lerobot_recorded import in_lerobot_alignment
 from hapticlog.episode import (
     FEATURES,
     FPS,
@@ -440,6 +441,10 @@ def read_task_names(root: Path) -> list[str]:
     names = [""] * len(tasks)  # every slot is filled: the indices are 0..n-1
     for task, idx in zip(tasks, indices, strict=True):
         names[idx] = task
+    if in_lerobot_alignment(root):
+        # recorded by lerobot-record: every frame has the user's --dataset.single_task (kept as the
+        # episode's task) and the reader labels the phases by frame number (lerobot_recorded.align_frames)
+        return names
     unknown = [t for t in names if t not in PHASES]
     if unknown:
         # what `lerobot-edit-dataset --operation.type modify_tasks` leaves: it rewrites every frame's task

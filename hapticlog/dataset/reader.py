@@ -139,15 +139,15 @@ class HapticDataset:
         if SPONGE_KEY in info["features"]:
             columns[SPONGE_KEY] = pa.list_(pa.float32(), 3)
         commit = read_commit(root, info, columns, lists_ok=True)
-        task_names = read_task_names(root)
-        phase_of_task = np.array([PHASES.index(name) for name in task_names], dtype=np.int64)
+        task_names = read_task_names(root)  # a lerobot-record recording's are the user's task text
         parts = [_read_frames(path, rows, list(columns), len(task_names)) for path, rows in commit.data_files.items()]
         cols = {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}
-        cols["phase"] = phase_of_task[cols["task_index"]]
         records, sponges = read_sponges(root, info)
         if in_lerobot_alignment(root):  # recorded by lerobot-record: phases by frame number
             cols = align_frames(cols, (FORCE_KEY, STATE_KEY, SPONGE_KEY))
-        else:
+        else:  # hapticlog's own: each frame's task is its phase
+            phase_of_task = np.array([PHASES.index(name) for name in task_names], dtype=np.int64)
+            cols["phase"] = phase_of_task[cols["task_index"]]
             _check_phases(root, cols)
         if SPONGE_KEY in cols:
             _check_sponge_column(root, cols, sponges)
