@@ -19,7 +19,7 @@ RECORD = [
     "--teleop.type=hapticlog_demonstrator",
     "--dataset.repo_id=local/demos",
     "--dataset.fps=100",
-    "--dataset.episode_time_s=30",
+    "--dataset.episode_time_s=60",
     "--dataset.reset_time_s=0",
     "--dataset.single_task=Wipe the sponge",  # any task text: kept as the episode's task
     "--dataset.push_to_hub=false",
@@ -174,7 +174,7 @@ def test_hapticlog_does_not_append_its_frames_to_a_lerobot_recording(recorded):
     assert sorted((p.relative_to(root), p.stat().st_size) for p in root.rglob("*") if p.is_file()) == before
 
 
-def test_lerobot_record_with_the_policy_operator_marks_a_replay_dataset():
+def test_lerobot_record_with_the_policy_operator_marks_a_replay_dataset(tmp_path):
     """What lerobot-record's parser and feature aggregation do with --teleop.type=hapticlog_policy."""
     import draccus
     from lerobot.datasets.pipeline_features import aggregate_pipeline_dataset_features, create_initial_features
@@ -192,9 +192,11 @@ def test_lerobot_record_with_the_policy_operator_marks_a_replay_dataset():
     install_record_checks()
     args = [
         "--robot.type=pybullet_iiwa",
+        "--robot.start=contact",
         "--teleop.type=hapticlog_policy",
-        "--teleop.policy=POL",
+        f"--teleop.policy={tmp_path}",  # a folder: the checkpoint itself is read at frame 400
         "--dataset.repo_id=local/rollout",
+        "--dataset.fps=100",
         "--dataset.single_task=wipe",
     ]
     try:
@@ -214,6 +216,7 @@ def test_lerobot_record_with_the_policy_operator_marks_a_replay_dataset():
             draccus.parse(lerobot_record.RecordConfig, args=[*args, "--dataset.num_episodes=3"])
     finally:
         record_checks._KIND.clear()
+        record_checks._RUN.clear()
 
 
 @pytest.mark.slow
