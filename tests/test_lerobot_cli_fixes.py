@@ -19,9 +19,9 @@ RECORD = [
     "--teleop.type=hapticlog_demonstrator",
     "--dataset.repo_id=local/demos",
     "--dataset.fps=100",
-    "--dataset.episode_time_s=30",
+    "--dataset.episode_time_s=60",
     "--dataset.reset_time_s=0",
-    "--dataset.single_task=wipe",
+    "--dataset.single_task=Wipe the sponge",  # any task text: kept as the episode's task
     "--dataset.push_to_hub=false",
     "--dataset.video=false",
     "--play_sounds=false",
@@ -73,6 +73,30 @@ def test_a_lerobot_recording_reads_as_hapticlogs_own(recorded):
         timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+@pytest.mark.slow
+def test_a_task_text_is_kept_as_the_episodes_task(recorded):
+    """`--dataset.single_task="Wipe the sponge"` is the episode's task in LeRobot's data, and hapticlog's
+    commands read the recording (phases by frame number), not calling the task unknown."""
+    from lerobot.datasets import LeRobotDataset
+
+    from hapticlog.dataset.reader import HapticDataset, protocol_phases
+    from hapticlog.episode import PHASES
+
+    tmp, root, _ = recorded
+    assert list(LeRobotDataset("local/demos", root=root).meta.tasks.index) == ["Wipe the sponge"]
+    ep = HapticDataset.open(root, "demo").episode(0)
+    np.testing.assert_array_equal(ep.phase[:400], protocol_phases(np.arange(400)))
+    assert (ep.phase[400:] == PHASES.index("wipe")).all()
+    proc = subprocess.run(
+        [str(BIN / "hapticlog"), "view", str(root), "--rrd", str(tmp / "task.rrd")],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0 and "unknown task" not in proc.stderr, proc.stderr[-2000:]
 
 
 @pytest.mark.slow
@@ -150,7 +174,7 @@ def test_hapticlog_does_not_append_its_frames_to_a_lerobot_recording(recorded):
     assert sorted((p.relative_to(root), p.stat().st_size) for p in root.rglob("*") if p.is_file()) == before
 
 
-def test_lerobot_record_with_the_policy_operator_marks_a_replay_dataset():
+def test_lerobot_record_with_the_policy_operator_marks_a_replay_dataset(tmp_path):
     """What lerobot-record's parser and feature aggregation do with --teleop.type=hapticlog_policy."""
     import draccus
     from lerobot.datasets.pipeline_features import aggregate_pipeline_dataset_features, create_initial_features
@@ -168,9 +192,11 @@ def test_lerobot_record_with_the_policy_operator_marks_a_replay_dataset():
     install_record_checks()
     args = [
         "--robot.type=pybullet_iiwa",
+        "--robot.start=contact",
         "--teleop.type=hapticlog_policy",
-        "--teleop.policy=POL",
+        f"--teleop.policy={tmp_path}",  # a folder: the checkpoint itself is read at frame 400
         "--dataset.repo_id=local/rollout",
+        "--dataset.fps=100",
         "--dataset.single_task=wipe",
     ]
     try:
@@ -190,6 +216,7 @@ def test_lerobot_record_with_the_policy_operator_marks_a_replay_dataset():
             draccus.parse(lerobot_record.RecordConfig, args=[*args, "--dataset.num_episodes=3"])
     finally:
         record_checks._KIND.clear()
+        record_checks._RUN.clear()
 
 
 @pytest.mark.slow
