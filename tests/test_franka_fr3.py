@@ -145,7 +145,8 @@ def test_a_step_above_the_speed_limit_is_an_option_refused():
 
 
 def test_realtime_is_only_relaxed_on_a_loopback_address():
-    from hapticlog.robots.franka_fr3 import FrankaFR3Config, _is_loopback
+    from hapticlog.robots.franka_fr3 import FrankaFR3Config
+    from hapticlog.robots.franka_fr3.config_franka_fr3 import _is_loopback
 
     assert _is_loopback("127.0.0.1") and _is_loopback("localhost") and not _is_loopback("172.16.0.2")
     with pytest.raises(HapticlogError, match="realtime=ignore is only for a simulator"):

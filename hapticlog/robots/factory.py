@@ -26,15 +26,16 @@ def make_sim_robot(gui: bool = False):
 
 
 def make_robot(config):
-    """The robot of a config: hapticlog's own types by their module (each defines `<Name>` beside
-    `<Name>Config`), any other through LeRobot's factory."""
+    """The robot of a config: hapticlog's own types by their module or package (hapticlog.robots.<type>,
+    which has `<Name>` beside `<Name>Config`), any other through LeRobot's factory."""
     import sys
 
     from lerobot.robots.utils import make_robot_from_config
 
-    module = type(config).__module__
-    if module.startswith("hapticlog.robots.") and module.rsplit(".", 1)[1] in _OWN_TYPES:
-        return getattr(sys.modules[module], type(config).__name__.removesuffix("Config"))(config)
+    parts = type(config).__module__.split(".")
+    if parts[:2] == ["hapticlog", "robots"] and len(parts) > 2 and parts[2] in _OWN_TYPES:
+        own = sys.modules[".".join(parts[:3])]  # the type's module, or its package (franka_fr3/)
+        return getattr(own, type(config).__name__.removesuffix("Config"))(config)
     return make_robot_from_config(config)
 
 

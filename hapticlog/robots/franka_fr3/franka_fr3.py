@@ -1,5 +1,6 @@
 """A Franka Research 3 arm driven through franky (libfranka's Python client), registered as the LeRobot
-robot type `franka_fr3` (docs/robots.md).
+robot type `franka_fr3` (docs/robots.md): the driver, with its guiding mode. Its configuration and
+validation are in config_franka_fr3, franky's exceptions translated to ArmFault in faults.
 
 What hapticlog needs of an arm (hapticlog.robots.protocol) over libfranka's own network protocol, so the
 driver is tested against `franky-sim` (a MuJoCo server speaking that protocol on loopback) exactly as it
@@ -36,20 +37,18 @@ talks to a real arm:
 from __future__ import annotations
 
 import dataclasses
-import ipaddress
 import math
-import os
-import socket
 import time
 from typing import Any
 
 import numpy as np
-from lerobot.robots.config import RobotConfig
 from lerobot.robots.robot import Robot
 
 from hapticlog.episode import POSITION_NAMES
 from hapticlog.errors import HapticlogError
-from hapticlog.limits import UNDECLARED_HARD_LIMITS, SafetyLimits
+from hapticlog.limits import UNDECLARED_HARD_LIMITS
+from hapticlog.robots.franka_fr3.config_franka_fr3 import JOINT_TORQUE_LIMITS, REFLEX_MARGIN, FrankaFR3Config
+from hapticlog.robots.franka_fr3.faults import ArmFault, FrankyFaults, check_reachable, is_connection_loss, one_line
 from hapticlog.robots.netft import NetFT, parse_address
 from hapticlog.robots.protocol import OBSERVATION_NAMES, ArmFeatures, NeedsNoCalibration, action_xyz
 
@@ -59,143 +58,9 @@ PERIOD = 0.01  # s, hapticlog's control period (100 Hz)
 # The face-down orientation: 180 degrees about x (franky's quaternions are x, y, z, w), the pose
 # franky-sim's FR3 starts in, with the hand's z axis pointing at the table.
 FACE_DOWN = (1.0, 0.0, 0.0, 0.0)
-# Collision thresholds above the replay's force limit: hapticlog's monitor (hold, then lift clear) acts
-# first; the arm's reflex (a hard stop) only if the force overshoots between two 10 ms checks.
-REFLEX_MARGIN = 1.25
-# m, base-frame z of a table the FR3 can wipe face down: an arm on the table itself has it near 0,
-# one on a pedestal below 0 (its reach is 855 mm, Franka's FR3 datasheet)
-TABLE_RANGE = (-0.5, 0.7)
-# libfranka's documented ranges for Cartesian impedance (franka::Robot::setCartesianImpedance):
-# translation 10-3000 N/m, rotation 1-300 N m/rad
-MAX_STIFFNESS, MAX_ROTATIONAL_STIFFNESS = 3000.0, 300.0
-# FR3 joint torque limits, N m (Franka's FR3 robot and interface specifications): no collision
-# threshold above them
-JOINT_TORQUE_LIMITS = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
-# hapticlog's ceiling on the force reflex: the paper's demonstrations press tens of newtons, and a
-# sponge pressed past 100 N is a collision, not a wipe
-MAX_FORCE_LIMIT = 100.0
-FCI_COMMAND_PORT = 1337  # libfranka's TCP command port on the control box
-CONNECT_TIMEOUT = 3.0  # s, the reachability check before libfranka's own (which waits about a minute)
 SETTLED_JOINT_SPEED = 1e-3  # rad/s: the arm is at rest after the move home
 SETTLE_TIMEOUT = 3.0  # s
 GUIDING_DAMPING = 20.0  # N s/m, translational, while a person guides the arm (no stiffness)
-
-
-class ArmFault(HapticlogError):
-    """The arm stopped on its own (a reflex, a controller error) or the connection to it was lost."""
-
-
-@RobotConfig.register_subclass("franka_fr3")
-@dataclasses.dataclass
-class FrankaFR3Config(RobotConfig):
-    host: str = "172.16.0.2"  # the arm's FCI address (Franka's default for the control box)
-    execute: bool = False  # dry run unless true: connected and read, never moved
-    # m, base-frame z of the table top: required (no default a real table could silently disagree with);
-    # measure it by touching the table with the sponge face
-    table_height: float | None = None
-    # the workspace box (m, base frame); None: the table footprint, 4 cm below to 30 cm above its top
-    box_min: tuple[float, float, float] | None = None
-    box_max: tuple[float, float, float] | None = None
-    tool_offset: float = 0.04  # m from franky's end-effector frame to the sponge face (the sponge's thickness)
-    home_x: float = 0.55  # m, where connect() puts the face (execute only): over the table, like the sim's home
-    home_y: float = 0.0
-    home_clearance: float = 0.01  # m above the table top at home (the exploration descends at most 20 mm)
-    # N, franky's force collision threshold (the arm's reflex); a replay's force limit may be at most
-    # force_limit / REFLEX_MARGIN (60 N: hapticlog's default), so hapticlog's soft stop comes first
-    force_limit: float = 75.0
-    torque_limit: float = 20.0  # N m, franky's joint-torque collision threshold
-    stiffness: float = 3000.0  # N/m, translational impedance while tracking (Franka's recommended maximum)
-    rotational_stiffness: float = 150.0  # N m/rad, holds the face down
-    max_relative_target: float = (
-        0.0025  # m per 10 ms step (0.25 m/s, hapticlog's speed limit): longer steps are clipped
-    )
-    realtime: str = (
-        "auto"  # auto: enforce libfranka's real-time requirement unless the host is loopback; enforce; ignore
-    )
-    home_dynamics: float = 0.1  # franky's relative dynamics factor for the motion home
-    # a wrist F/T sensor instead of libfranka's estimate: netft:HOST[:PORT] (ATI Net F/T, RDT over UDP)
-    ft_sensor: str | None = None
-    ft_counts_per_force: float = 1e6  # the sensor's calibration (its web page: "counts per force")
-    ft_counts_per_torque: float = 1e6
-    ft_yaw_deg: float = 0.0  # the sensor frame's rotation about the end-effector z axis, degrees
-
-    @property
-    def enforces_realtime(self) -> bool:
-        """libfranka's real-time requirement is enforced: `enforce`, or `auto` on a real arm (not
-        loopback). Where it is not (a simulator), the caller's thread scheduling is also kept."""
-        return self.realtime == "enforce" or (self.realtime == "auto" and not _is_loopback(self.host))
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.table_height is None:
-            raise ValueError(
-                "table_height is required for a real arm: the base-frame z of the table top in metres "
-                "(touch the table with the sponge face and read z)"
-            )
-        if not (math.isfinite(self.table_height) and TABLE_RANGE[0] <= self.table_height <= TABLE_RANGE[1]):
-            raise ValueError(
-                f"table_height must be within {TABLE_RANGE[0]} .. {TABLE_RANGE[1]} m of the arm's base "
-                f"(the FR3's face-down reach), got {self.table_height}"
-            )
-        if self.realtime not in ("auto", "enforce", "ignore"):
-            raise ValueError(f"realtime={self.realtime!r}: use auto, enforce or ignore")
-        if self.realtime == "ignore" and not _is_loopback(self.host):
-            raise ValueError(
-                f"realtime=ignore is only for a simulator on a loopback address; {self.host} is a real arm, "
-                "which libfranka must drive from a real-time kernel (docs/robots.md)"
-            )
-        for name, ceiling in (
-            ("tool_offset", 0.3),
-            ("force_limit", MAX_FORCE_LIMIT),
-            ("torque_limit", max(JOINT_TORQUE_LIMITS)),
-            ("stiffness", MAX_STIFFNESS),
-            ("rotational_stiffness", MAX_ROTATIONAL_STIFFNESS),
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and 0 < value <= ceiling):
-                raise ValueError(f"{name} must be a positive number at most {ceiling:g}, got {value}")
-        if not (0 < self.max_relative_target <= 0.0025):
-            raise ValueError(f"max_relative_target must be in (0, 0.0025] m per step, got {self.max_relative_target}")
-        if not (0 < self.home_dynamics <= 1):
-            raise ValueError(f"home_dynamics must be in (0, 1], got {self.home_dynamics}")
-        if not (0 < self.home_clearance <= 0.02):
-            raise ValueError(
-                f"home_clearance must be in (0, 0.02] m (the exploration descends at most 20 mm), got {self.home_clearance}"
-            )
-        if self.ft_sensor is not None:
-            parse_address(self.ft_sensor)
-        for name in ("ft_counts_per_force", "ft_counts_per_torque"):
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
-                raise ValueError(f"{name} must be a positive finite number, got {getattr(self, name)}")
-        box = self.limits()  # the box: refused here, before anything connects
-        home = (self.home_x, self.home_y, self.table_height + self.home_clearance)
-        if not box.in_box(home):
-            raise ValueError(
-                f"the home position {[round(v, 4) for v in home]} m is outside the workspace box "
-                f"{_rounded(box.box_min)} .. {_rounded(box.box_max)} m; move home_x/home_y or the box"
-            )
-
-    def limits(self) -> SafetyLimits:
-        """The driver's own box (its default as hapticlog's replay box on this table)."""
-        assert self.table_height is not None  # required (__post_init__)
-        table = SafetyLimits.for_table(self.table_height)
-        lo = table.box_min if self.box_min is None else self.box_min
-        hi = table.box_max if self.box_max is None else self.box_max
-        try:
-            return dataclasses.replace(table, box_min=lo, box_max=hi)
-        except HapticlogError as err:
-            raise ValueError(str(err)) from None
-
-
-def _rounded(v) -> list[float]:
-    return [round(float(x), 4) for x in v]
-
-
-def _is_loopback(host: str) -> bool:
-    try:
-        return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
-    except (OSError, ValueError):
-        return False
 
 
 class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared at connect
@@ -257,7 +122,7 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
             raise HapticlogError(f"franka_fr3 needs franky-control (pip install franky-control): {err}") from None
         c = self.config
         realtime = franky.RealtimeConfig.Enforce if c.enforces_realtime else franky.RealtimeConfig.Ignore
-        _check_reachable(c.host)
+        check_reachable(c.host)
         with self._faults("connecting"):
             arm = franky.Robot(c.host, realtime_config=realtime, relative_dynamics_factor=c.home_dynamics)
         self._arm = arm
@@ -489,48 +354,12 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         try:
             self._arm.join_motion(timeout=0.5)
         except Exception as err:  # franky's ControlException carries libfranka's reason
-            reason = _one_line(err)
-        what = "lost the connection to the arm" if _is_connection_loss(reason) else "the arm stopped"
+            reason = one_line(err)
+        what = "lost the connection to the arm" if is_connection_loss(reason) else "the arm stopped"
         raise ArmFault(f"franka_fr3 at {self.config.host}: {what}: {reason}; the motion was aborted")
 
     def _faults(self, doing: str):
-        return _FrankyFaults(self.config.host, doing, keep_scheduling=not self.config.enforces_realtime)
-
-
-class _FrankyFaults:
-    """franky's exceptions (network, control, realtime, command) inside a block as one ArmFault line.
-
-    With real-time relaxed (a simulator on loopback), also the calling thread's scheduling: libfranka
-    puts the thread that calls it under SCHED_FIFO 99 whenever it can (as root it can), and that
-    thread, and every thread and process it starts afterwards, then runs ahead of everything else on
-    the machine (in the test suite: the whole pytest worker, starving the other one). A real arm
-    keeps what libfranka sets."""
-
-    def __init__(self, host: str, doing: str, keep_scheduling: bool = False) -> None:
-        self.host, self.doing = host, doing
-        self._scheduling = (os.sched_getscheduler(0), os.sched_getparam(0)) if keep_scheduling else None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, kind, err, tb):
-        if self._scheduling is not None and os.sched_getscheduler(0) != self._scheduling[0]:
-            os.sched_setscheduler(0, *self._scheduling)
-        if err is None or isinstance(err, HapticlogError) or not isinstance(err, Exception):
-            return False
-        import franky
-
-        franky_errors = (franky.Exception, franky.NetworkException, franky.ControlException, RuntimeError)
-        if not isinstance(err, franky_errors):
-            return False
-        lost = isinstance(err, franky.NetworkException) or _is_connection_loss(str(err))
-        if self.doing == "connecting":
-            raise ArmFault(f"franka_fr3 at {self.host}: cannot connect: {_one_line(err)}") from None
-        what = "lost the connection" if lost else "failed"
-        hint = ""
-        if isinstance(err, franky.RealtimeException) or "realtime" in str(err).lower():
-            hint = " (libfranka needs a real-time kernel on a real arm: docs/robots.md)"
-        raise ArmFault(f"franka_fr3 at {self.host}: {self.doing} {what}: {_one_line(err)}{hint}") from None
+        return FrankyFaults(self.config.host, doing, keep_scheduling=not self.config.enforces_realtime)
 
 
 def _release(arm) -> None:
@@ -545,32 +374,8 @@ def _release(arm) -> None:
         gc.collect()
 
 
-def _check_reachable(host: str) -> None:
-    """A TCP connection to the control box's command port, within CONNECT_TIMEOUT: a wrong address
-    fails here in seconds, where libfranka would wait about a minute and blame the network."""
-    try:
-        with socket.create_connection((host, FCI_COMMAND_PORT), timeout=CONNECT_TIMEOUT):
-            pass
-    except OSError as err:
-        reason = "no answer" if isinstance(err, TimeoutError) else (err.strerror or str(err))
-        raise ArmFault(
-            f"franka_fr3: cannot reach {host}:{FCI_COMMAND_PORT} within {CONNECT_TIMEOUT:g} s ({reason}); "
-            "is host the control box's FCI address, the workstation on its network, FCI active in Desk?"
-        ) from None
-
-
 def _rotation(quaternion) -> np.ndarray:
     """The rotation matrix of a unit quaternion in franky's order (x, y, z, w: scipy's too)."""
     from scipy.spatial.transform import Rotation
 
     return Rotation.from_quat(np.asarray(quaternion, dtype=float)).as_matrix()
-
-
-def _is_connection_loss(reason: str) -> bool:
-    """libfranka's words for a lost link (its UDP state stream timing out, a closed TCP socket)."""
-    return any(w in reason.lower() for w in ("udp receive", "timeout", "network", "net exception", "connection"))
-
-
-def _one_line(err: BaseException) -> str:
-    text = " ".join(str(err).split()) or type(err).__name__
-    return text[:300]
