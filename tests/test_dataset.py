@@ -9,8 +9,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from hapticlog.dataset.integrity import repair
 from hapticlog.dataset.reader import HapticDataset
+from hapticlog.dataset.repair import repair
 from hapticlog.dataset.writer import HapticDatasetWriter, episode_stats_fast, write_dataset
 from hapticlog.episode import FEATURES, PHASES, Episode, exploration_phases
 from hapticlog.errors import HapticlogError

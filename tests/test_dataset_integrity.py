@@ -18,8 +18,8 @@ import pytest
 from typer.testing import CliRunner
 
 from hapticlog.cli import app
-from hapticlog.dataset.integrity import repair
 from hapticlog.dataset.reader import HapticDataset
+from hapticlog.dataset.repair import repair
 from hapticlog.dataset.writer import HapticDatasetWriter
 from hapticlog.errors import HapticlogError
 from hapticlog.mcap.write import episode_to_bag

@@ -92,8 +92,8 @@ def test_complete_uncommitted_episodes_are_recovered_not_replaced(demo2, tmp_pat
 
 
 def test_incomplete_uncommitted_episodes_are_discarded_with_one_line(demo2, tmp_path):
-    from hapticlog.dataset.integrity import repair
     from hapticlog.dataset.reader import HapticDataset
+    from hapticlog.dataset.repair import repair
 
     root = _rolled_back_copy(demo2, tmp_path)
     sponges = root / "meta/sponges.jsonl"

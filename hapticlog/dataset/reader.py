@@ -9,10 +9,10 @@ from typing import cast
 import numpy as np
 
 from hapticlog.dataset.files import FORMAT_VERSION, HAPTICLOG_META, KINDS, RESTORE, a_dataset, one_line, read_json
-from hapticlog.dataset.integrity import check_info, read_commit, read_task_names
 from hapticlog.dataset.labels import SPONGE_KEY, feature_kind, read_sponges
 from hapticlog.dataset.lerobot_format import DEFAULT_FEATURES
 from hapticlog.dataset.lerobot_recorded import align_frames, in_lerobot_alignment, lerobot_recorded_meta
+from hapticlog.dataset.verify import check_info, read_commit, read_task_names
 from hapticlog.episode import (
     ACTION_KEY,
     EXPLORATION_FRAMES,

@@ -27,7 +27,7 @@ sponges and info.json) and swaps the two folders with renameat2(RENAME_EXCHANGE)
 plus a hidden folder beside it that the next writer removes; it loses at most the uncommitted
 episodes. On a filesystem that cannot swap folders, commits write into DIR in the order data,
 episodes metadata, stats, sponges, info.json, and reopening finishes or removes what a crash left
-(hapticlog.dataset.integrity.repair_commit); there LeRobot may see a commit's data file a moment
+(hapticlog.dataset.repair.repair_commit); there LeRobot may see a commit's data file a moment
 before its info.json.
 """
 
@@ -66,7 +66,6 @@ from hapticlog.dataset.files import (
     write_parquet_atomically,
     write_stats,
 )
-from hapticlog.dataset.integrity import numbered_files, repair_commit, verify_for_append
 from hapticlog.dataset.labels import SPONGE_KEY, read_sponges, sponge_feature, sponge_values
 from hapticlog.dataset.lerobot_format import (
     DEFAULT_DATA_PATH,
@@ -84,7 +83,9 @@ from hapticlog.dataset.lerobot_format import (
 )
 from hapticlog.dataset.lerobot_recorded import in_lerobot_alignment
 from hapticlog.dataset.reader import HapticDataset, read_hapticlog_meta
+from hapticlog.dataset.repair import repair_commit
 from hapticlog.dataset.robot_names import UNKNOWN_ROBOT
+from hapticlog.dataset.verify import numbered_files, verify_for_append
 from hapticlog.episode import (
     ACTION_KEY,
     FEATURES,

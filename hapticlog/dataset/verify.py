@@ -1,41 +1,26 @@
-"""What the last commit of a dataset references, checked against the files on disk: verified
-appends (`verify_for_append`) and `repair`, which completes a commit interrupted after all its
-files were written, removes only what no commit references and refuses, naming the file,
-anything it cannot explain (docs/datasets.md)."""
+"""What the last commit of a dataset references, checked against the files on disk: info.json
+against hapticlog's schema (`check_info`), the committed episodes and data files (`read_commit`, a
+`Commit`), the tasks (`read_task_names`), and all an append relies on (`verify_for_append`), none of
+it changing anything (docs/datasets.md). Finishing or undoing an interrupted commit is repair's."""
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import re
 from collections import Counter
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from hapticlog.dataset.files import (
-    RESTORE,
-    SPONGES_META,
-    WriterLock,
-    atomic_write_text,
-    one_line,
-    read_json,
-    write_info,
-    write_stats,
-)
+from hapticlog.dataset.files import RESTORE, one_line, read_json
 from hapticlog.dataset.labels import SPONGE_KEY, read_sponges, sponge_feature
 from hapticlog.dataset.lerobot_format import (
     CODEBASE_VERSION,
     DEFAULT_DATA_PATH,
     DEFAULT_FEATURES,
     DEFAULT_TASKS_PATH,
-    DatasetInfo,
-    aggregate_stats,
     hf_arrow_schema,
     load_tasks,
-    unflatten_dict,
 )
 from hapticlog.episode import (
     FEATURES,
@@ -44,10 +29,8 @@ from hapticlog.episode import (
 )
 from hapticlog.errors import HapticlogError
 
-# -- what the last commit references, checked against the files ---------------------------------
-
 _NUMBERED = re.compile(r"chunk-(\d+)/file-(\d+)\.parquet")
-_EPISODE_COLUMNS = (
+EPISODE_COLUMNS = (
     "episode_index",
     "length",
     "data/chunk_index",
@@ -176,7 +159,7 @@ def check_info(root: Path, info: dict, features: Mapping[str, dict], exact: bool
 
 
 @dataclasses.dataclass
-class _Commit:
+class Commit:
     """The files the last commit (info.json) references, checked, and the files it does not."""
 
     data_files: dict[Path, list[dict]]  # data file -> its committed episode rows, in episode order
@@ -185,7 +168,7 @@ class _Commit:
     strays: list[Path]  # unreferenced files numbered among committed ones: not ours to remove
 
 
-def read_commit(root: Path, info: dict, data_columns: Mapping[str, Any], lists_ok: bool = False) -> _Commit:
+def read_commit(root: Path, info: dict, data_columns: Mapping[str, Any], lists_ok: bool = False) -> Commit:
     """Check that meta/episodes and the data files hold exactly the episodes and frames info.json
     commits: episodes 0..N-1 once each, contiguous frame ranges adding up to total_frames, every
     referenced data file present, readable, with `data_columns` and the frames it should hold
@@ -195,8 +178,8 @@ def read_commit(root: Path, info: dict, data_columns: Mapping[str, Any], lists_o
     committed_meta: dict[tuple[int, int], Path] = {}
     uncommitted_meta: dict[tuple[int, int], Path] = {}
     for key, path in numbered_files(root / "meta/episodes").items():
-        pf = _open_parquet(path, dict.fromkeys(_EPISODE_COLUMNS))
-        table = pf.read(columns=list(_EPISODE_COLUMNS))
+        pf = _open_parquet(path, dict.fromkeys(EPISODE_COLUMNS))
+        table = pf.read(columns=list(EPISODE_COLUMNS))
         indices = table.column("episode_index").to_pylist()
         if not indices:
             raise HapticlogError(f"{path} holds no episodes; move it out of {root} (nothing was changed)")
@@ -272,22 +255,22 @@ def read_commit(root: Path, info: dict, data_columns: Mapping[str, Any], lists_o
     unreferenced = [*uncommitted_meta.items(), *((k, p) for k, p in on_disk.items() if k not in by_file)]
     past = [p for k, p in unreferenced if last_committed is None or k > last_committed]
     among = [p for k, p in unreferenced if p not in past]
-    return _Commit(data_files, list(committed_meta.values()), past, among)
+    return Commit(data_files, list(committed_meta.values()), past, among)
 
 
-def _data_columns() -> dict[str, Any]:
+def required_data_columns() -> dict[str, Any]:
     """{column: arrow type} every data file must have: LeRobot's schema for hapticlog's features."""
     return {field.name: field.type for field in hf_arrow_schema({**FEATURES, **DEFAULT_FEATURES})}
 
 
-def verify_for_append(root: str | Path) -> _Commit:
+def verify_for_append(root: str | Path) -> Commit:
     """Everything an append relies on, checked without changing anything; one HapticlogError
     naming the first disagreement otherwise (info.json's rate, counters and features, episodes
     metadata, data files, tasks, sponge labels, unreferenced files among the committed ones)."""
     root = Path(root)
     info = read_json(root / "meta/info.json")
     check_info(root, info, {**FEATURES, **DEFAULT_FEATURES}, exact=True)
-    commit = read_commit(root, info, _data_columns())
+    commit = read_commit(root, info, required_data_columns())
     if commit.strays:
         raise HapticlogError(
             f"{commit.strays[0]} is not referenced by the committed episodes (meta/info.json, "
@@ -297,133 +280,6 @@ def verify_for_append(root: str | Path) -> _Commit:
         read_task_names(root)
     read_sponges(root, info)
     return commit
-
-
-@dataclasses.dataclass
-class Repair:
-    """What `repair` did: the episodes it recovered (committed now) and the files it removed."""
-
-    root: Path
-    recovered: range
-    removed: list[Path]
-
-    def lines(self) -> list[str]:
-        """One line per thing done (none when the dataset needed nothing)."""
-        out = []
-        if self.recovered:
-            r = self.recovered
-            out.append(
-                f"{self.root}: recovered episode{'s' if len(r) > 1 else ''} {r.start}"
-                f"{f'..{r.stop - 1}' if len(r) > 1 else ''}, complete on disk but not yet committed "
-                "(an interrupted commit, or a rolled-back meta/info.json): committed now"
-            )
-        if self.removed:
-            names = ", ".join(str(p.relative_to(self.root)) for p in self.removed)
-            out.append(f"{self.root}: discarded what an interrupted commit left incomplete: {names}")
-        return out
-
-
-def repair(root: str | Path) -> Repair:
-    """Finish or undo what an interrupted commit left after the last info.json.
-
-    Refuses (one HapticlogError, nothing touched) unless the files agree with info.json
-    (`verify_for_append`), and takes the writers' lock. Episodes written past the commit point
-    whose data file, episodes-metadata rows, sponge lines and stats are all there and agree are
-    committed (stats.json, then info.json); of the rest, only what the commit provably does not
-    reference goes: temporary files, episodes-metadata and data files numbered past every
-    committed one that no committed episode points to, sponge lines beyond the episode count.
-    stats.json is rebuilt from the committed episodes' own stats when anything changed.
-    """
-    root = Path(root)
-    read_json(root / "meta/info.json")  # one clear error for a damaged commit point
-    lock = WriterLock(root)
-    try:
-        return repair_commit(root, verify_for_append(root))
-    finally:
-        lock.release()
-
-
-def _episode_stats(meta_files: list[Path]) -> list[dict]:
-    """The per-episode stats stored in episodes-metadata files, in file order."""
-    import pyarrow.parquet as pq
-
-    return [
-        unflatten_dict({k: np.asarray(v) for k, v in row.items() if k.startswith("stats/")})["stats"]
-        for path in meta_files
-        for row in pq.read_table(path, page_checksum_verification=True).to_pylist()
-    ]
-
-
-def _complete_commit(root: Path, info: dict, commit: _Commit) -> tuple[dict, _Commit, dict] | None:
-    """The largest commit past `info` whose files are all complete and agree: (its info, what it
-    references, its stats), or None. A writer writes data, episodes metadata, stats and sponges
-    before info.json, so episodes with all of these are what a crash just before the commit point
-    (or an info.json rolled back by hand, which looks the same) leaves: finishing it loses nothing."""
-    import pyarrow.parquet as pq
-
-    data_columns = _data_columns()
-    pending = sorted(p for p in commit.leftovers if p.is_relative_to(root / "meta/episodes"))
-    for k in range(len(pending), 0, -1):
-        try:
-            rows = [
-                r
-                for p in pending[:k]
-                for r in pq.read_table(
-                    p, columns=[*_EPISODE_COLUMNS, "tasks"], page_checksum_verification=True
-                ).to_pylist()
-            ]
-            total = max(r["episode_index"] for r in rows) + 1
-            frames = max(r["dataset_to_index"] for r in rows)
-            candidate = {**info, "total_episodes": total, "total_frames": frames, "splits": {"train": f"0:{total}"}}
-            check_info(root, candidate, {**FEATURES, **DEFAULT_FEATURES}, exact=True)
-            new = read_commit(root, candidate, data_columns)
-            tasks = read_task_names(root)
-            read_sponges(root, candidate)
-            if new.strays or not {t for r in rows for t in r["tasks"]} <= set(tasks):
-                continue
-            stats = aggregate_stats(_episode_stats(new.meta_files))
-        except (HapticlogError, KeyError, TypeError, ValueError):  # incomplete or disagreeing: not ours to commit
-            continue
-        return {**candidate, "total_tasks": len(tasks)}, new, stats
-    return None
-
-
-def repair_commit(root: Path, commit: _Commit) -> Repair:
-    info = read_json(root / "meta/info.json")
-    done = info["total_episodes"]
-    completed = _complete_commit(root, info, commit)
-    if completed is not None:
-        info, commit, stats = completed
-        write_stats(stats, root)
-        write_info(DatasetInfo.from_dict(info), root)  # the commit point, as the writer would have
-    total = info["total_episodes"]
-    # our temporary names only: `.file-F.parquet.tmp` (parquet) and `NAME.tmp` (meta/*.json*)
-    temporary = [
-        *root.glob("meta/*.tmp"),
-        *root.glob("meta/episodes/chunk-*/.*.tmp"),
-        *root.glob("data/chunk-*/.*.tmp"),
-    ]
-    removed: list[Path] = []
-    for path in [*temporary, *commit.leftovers]:
-        path.unlink()
-        removed.append(path)
-    sponges_path = root / SPONGES_META
-    lines = sponges_path.read_text().splitlines() if sponges_path.exists() else []
-    if sponges_path.exists() and len(lines) != total:
-        atomic_write_text(sponges_path, "".join(line + "\n" for line in lines[:total]))
-        removed.append(sponges_path)
-    stats_path = root / "meta/stats.json"
-    try:
-        stats_ok = isinstance(json.loads(stats_path.read_text()), dict)
-    except (OSError, ValueError):
-        stats_ok = total == 0 and not stats_path.exists()
-    if removed or not stats_ok:
-        episode_stats = _episode_stats(commit.meta_files)
-        if episode_stats:
-            write_stats(aggregate_stats(episode_stats), root)
-        elif stats_path.exists():  # no committed episode: whatever it describes was not committed
-            stats_path.unlink()
-    return Repair(root, range(done, total), removed)
 
 
 def read_task_names(root: Path) -> list[str]:
