@@ -9,9 +9,10 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from hapticlog.dataset.lerobot_format import episode_stats_fast
 from hapticlog.dataset.reader import HapticDataset
 from hapticlog.dataset.repair import repair
-from hapticlog.dataset.writer import HapticDatasetWriter, episode_stats_fast, write_dataset
+from hapticlog.dataset.writer import HapticDatasetWriter, write_dataset
 from hapticlog.episode import FEATURES, PHASES, Episode, exploration_phases
 from hapticlog.errors import HapticlogError
 from hapticlog.sponges import random_sponge

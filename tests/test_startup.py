@@ -135,7 +135,7 @@ def test_load_info_and_stats_equal_lerobots(paths):
 
 
 def _episode_stats(seed: int, n: int) -> dict:
-    from hapticlog.dataset.writer import episode_stats_fast
+    from hapticlog.dataset.lerobot_format import episode_stats_fast
 
     rng = np.random.default_rng(seed)
     return episode_stats_fast(

@@ -175,6 +175,33 @@ def aggregate_stats(stats_list: list[dict[str, dict]]) -> dict[str, dict[str, np
     return out
 
 
+# lerobot.datasets.compute_stats.DEFAULT_QUANTILES: the quantiles of every feature's stats.
+STAT_QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
+
+
+def episode_stats_fast(buffer: dict[str, np.ndarray]) -> dict[str, dict[str, np.ndarray]]:
+    """Per-episode stats with the keys, shapes and dtypes of LeRobot's `compute_episode_stats`
+    (min, max, mean, std, count, q01..q99 per feature dimension), in a few numpy calls.
+
+    LeRobot reads quantiles off a 5000-bin histogram as the first value whose cumulative count
+    reaches q*n; the exact `inverted_cdf` quantile is the same rule without the binning, so the two
+    agree to within a histogram bin (tests/test_dataset.py checks it).
+    """
+    out = {}
+    for key, values in buffer.items():
+        x = values.reshape(len(values), -1).astype(np.float64)
+        q = np.quantile(x, STAT_QUANTILES, axis=0, method="inverted_cdf")
+        out[key] = {
+            "min": x.min(axis=0),
+            "max": x.max(axis=0),
+            "mean": x.mean(axis=0),
+            "std": x.std(axis=0),
+            "count": np.array([len(x)]),
+            **{f"q{round(p * 100):02d}": q[i] for i, p in enumerate(STAT_QUANTILES)},
+        }
+    return out
+
+
 def hf_arrow_schema(features: dict):
     """The arrow schema of the frames, with the Hugging Face `datasets` metadata LeRobot's reader
     uses: `get_hf_features_from_features(features).arrow_schema` for 1-d numeric features."""

@@ -73,6 +73,7 @@ from hapticlog.dataset.lerobot_format import (
     DEFAULT_TASKS_PATH,
     INFO_PATH,
     aggregate_stats,
+    episode_stats_fast,
     flatten_dict,
     hf_arrow_schema,
     load_info,
@@ -446,32 +447,6 @@ class HapticDatasetWriter:
 
         table = pa.Table.from_pylist(rows)
         write_parquet_atomically(pq, table, path)
-
-
-STAT_QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
-
-
-def episode_stats_fast(buffer: dict[str, np.ndarray]) -> dict[str, dict[str, np.ndarray]]:
-    """Per-episode stats with the keys, shapes and dtypes of LeRobot's `compute_episode_stats`
-    (min, max, mean, std, count, q01..q99 per feature dimension), in a few numpy calls.
-
-    LeRobot reads quantiles off a 5000-bin histogram as the first value whose cumulative count
-    reaches q*n; the exact `inverted_cdf` quantile is the same rule without the binning, so the two
-    agree to within a histogram bin (tests/test_dataset.py checks it).
-    """
-    out = {}
-    for key, values in buffer.items():
-        x = values.reshape(len(values), -1).astype(np.float64)
-        q = np.quantile(x, STAT_QUANTILES, axis=0, method="inverted_cdf")
-        out[key] = {
-            "min": x.min(axis=0),
-            "max": x.max(axis=0),
-            "mean": x.mean(axis=0),
-            "std": x.std(axis=0),
-            "count": np.array([len(x)]),
-            **{f"q{round(p * 100):02d}": q[i] for i, p in enumerate(STAT_QUANTILES)},
-        }
-    return out
 
 
 def robot_type_of(recording: dict | None) -> str:
