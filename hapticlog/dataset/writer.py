@@ -27,7 +27,7 @@ sponges and info.json) and swaps the two folders with renameat2(RENAME_EXCHANGE)
 plus a hidden folder beside it that the next writer removes; it loses at most the uncommitted
 episodes. On a filesystem that cannot swap folders, commits write into DIR in the order data,
 episodes metadata, stats, sponges, info.json, and reopening finishes or removes what a crash left
-(hapticlog.dataset.integrity.repair_commit); there LeRobot may see a commit's data file a moment
+(hapticlog.dataset.repair.repair_commit); there LeRobot may see a commit's data file a moment
 before its info.json.
 """
 
@@ -66,7 +66,6 @@ from hapticlog.dataset.files import (
     write_parquet_atomically,
     write_stats,
 )
-from hapticlog.dataset.integrity import numbered_files, repair_commit, verify_for_append
 from hapticlog.dataset.labels import SPONGE_KEY, read_sponges, sponge_feature, sponge_values
 from hapticlog.dataset.lerobot_format import (
     DEFAULT_DATA_PATH,
@@ -74,6 +73,7 @@ from hapticlog.dataset.lerobot_format import (
     DEFAULT_TASKS_PATH,
     INFO_PATH,
     aggregate_stats,
+    episode_stats_fast,
     flatten_dict,
     hf_arrow_schema,
     load_info,
@@ -84,7 +84,9 @@ from hapticlog.dataset.lerobot_format import (
 )
 from hapticlog.dataset.lerobot_recorded import in_lerobot_alignment
 from hapticlog.dataset.reader import HapticDataset, read_hapticlog_meta
+from hapticlog.dataset.repair import repair_commit
 from hapticlog.dataset.robot_names import UNKNOWN_ROBOT
+from hapticlog.dataset.verify import numbered_files, verify_for_append
 from hapticlog.episode import (
     ACTION_KEY,
     FEATURES,
@@ -445,32 +447,6 @@ class HapticDatasetWriter:
 
         table = pa.Table.from_pylist(rows)
         write_parquet_atomically(pq, table, path)
-
-
-STAT_QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
-
-
-def episode_stats_fast(buffer: dict[str, np.ndarray]) -> dict[str, dict[str, np.ndarray]]:
-    """Per-episode stats with the keys, shapes and dtypes of LeRobot's `compute_episode_stats`
-    (min, max, mean, std, count, q01..q99 per feature dimension), in a few numpy calls.
-
-    LeRobot reads quantiles off a 5000-bin histogram as the first value whose cumulative count
-    reaches q*n; the exact `inverted_cdf` quantile is the same rule without the binning, so the two
-    agree to within a histogram bin (tests/test_dataset.py checks it).
-    """
-    out = {}
-    for key, values in buffer.items():
-        x = values.reshape(len(values), -1).astype(np.float64)
-        q = np.quantile(x, STAT_QUANTILES, axis=0, method="inverted_cdf")
-        out[key] = {
-            "min": x.min(axis=0),
-            "max": x.max(axis=0),
-            "mean": x.mean(axis=0),
-            "std": x.std(axis=0),
-            "count": np.array([len(x)]),
-            **{f"q{round(p * 100):02d}": q[i] for i, p in enumerate(STAT_QUANTILES)},
-        }
-    return out
 
 
 def robot_type_of(recording: dict | None) -> str:
