@@ -67,12 +67,15 @@ def main(path: str) -> None:
         print(
             f"\n{hyp}: verdict {h['verdict']!r}; interpretable {h['interpretable_splits']}; significant {h['significant_splits']}"
         )
-        print("  | split | completed A / B | interpretable | d = baseline - pretrained_1000 | p (Holm) | n |")
+        print(
+            "  | split | completed A / B | interpretable | d = baseline - pretrained_1000 | p (Holm) | n | failure diff B - A |"
+        )
         for split in SPLITS:
             c = rule["comparisons"][f"{metric}:pretrained_1000_vs_baseline"][split]
             print(
                 f"  | {split.replace('_', ' ')} | {c['completed_a']:.2f} / {c['completed_b']:.2f} | "
-                f"{'yes' if c['interpretable'] else 'no'} | {_ci(c, unit, scale)} | {c['p_holm']:.3f} | {c['n']} |"
+                f"{'yes' if c['interpretable'] else 'no'} | {_ci(c, unit, scale)} | {c['p_holm']:.3f} | {c['n']} | "
+                f"{_ci(c['failure_diff'], digits=2)} |"
             )
         for key, c in h["h3"]["comparisons"].items():
             print(f"  h3 {key}: {_ci(c, unit, scale)}, Holm p {c['p_holm']:.3g}, interpretable {c['interpretable']}")
