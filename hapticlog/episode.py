@@ -87,6 +87,11 @@ def exploration_phases() -> np.ndarray:
     return np.repeat([PHASES.index("press"), PHASES.index("lateral")], [PRESS_FRAMES, LATERAL_FRAMES])
 
 
+def protocol_phases(frame_index: np.ndarray) -> np.ndarray:
+    """The phase index of each frame number in hapticlog's protocol: press, lateral, then wipe."""
+    return np.searchsorted(np.array([PRESS_FRAMES, EXPLORATION_FRAMES]), frame_index, side="right").astype(np.int64)
+
+
 def xyz(values) -> np.ndarray:
     """The (3,) position of a robot observation or action dict {"x", "y", "z", ...}, in metres."""
     return np.array([values["x"], values["y"], values["z"]], dtype=float)

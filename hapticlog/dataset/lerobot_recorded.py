@@ -30,7 +30,7 @@ import numpy as np
 
 from hapticlog.dataset.files import HAPTICLOG_META
 from hapticlog.dataset.labels import SPONGE_KEY, feature_kind
-from hapticlog.episode import EXPLORATION_FRAMES, PHASES, PRESS_FRAMES
+from hapticlog.episode import protocol_phases
 from hapticlog.errors import HapticlogError
 
 ROBOT_TYPES = ("pybullet_iiwa", "lab_iiwa")
@@ -89,10 +89,5 @@ def align_frames(cols: dict[str, np.ndarray], observation_keys: tuple[str, ...])
     if np.any(first & last):
         raise HapticlogError(f"episode {ep[first & last][0]} has one frame: no observation after its action")
     out = {key: (v[~first] if key in observation_keys else v[~last]) for key, v in cols.items()}
-    frame = out["frame_index"]
-    out["phase"] = np.where(
-        frame < PRESS_FRAMES,
-        PHASES.index("press"),
-        np.where(frame < EXPLORATION_FRAMES, PHASES.index("lateral"), PHASES.index("wipe")),
-    ).astype(np.int64)
+    out["phase"] = protocol_phases(out["frame_index"])
     return out

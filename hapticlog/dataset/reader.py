@@ -23,6 +23,7 @@ from hapticlog.episode import (
     PRESS_FRAMES,
     STATE_KEY,
     Episode,
+    protocol_phases,
 )
 from hapticlog.errors import HapticlogError
 from hapticlog.plausibility import POSITION_LIMITS, WRENCH_LIMITS, first_over, refusal
@@ -197,11 +198,6 @@ class HapticDataset:
 _FLOAT_KEYS = (FORCE_KEY, STATE_KEY, ACTION_KEY)
 # LeRobot's own default tolerance_s (LeRobotDataset) for a timestamp against frame_index / fps
 TIMESTAMP_TOLERANCE_S = 1e-4
-
-
-def protocol_phases(frame_index: np.ndarray) -> np.ndarray:
-    """The phase of each frame number in hapticlog's protocol: press, lateral, then wipe."""
-    return np.searchsorted(np.array([PRESS_FRAMES, EXPLORATION_FRAMES]), frame_index, side="right")
 
 
 def _check_phases(root: Path, cols: dict[str, np.ndarray]) -> None:
