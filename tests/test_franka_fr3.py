@@ -20,6 +20,10 @@ import pytest
 from hapticlog.errors import HapticlogError
 
 BIN = Path(sys.executable).parent
+LOCKSTEP = Path(__file__).with_name("franky_sim_lockstep.py")  # franky-sim, each motion tick waiting for its client
+# 15 s of the arm's clock into a replay's connection: past the move home (under 5 s) and the approach,
+# about half-way through the 20 s wipe
+MID_WIPE_TICK = 15000
 
 
 def _sigint_default() -> None:
@@ -30,17 +34,19 @@ def _sigint_default() -> None:
 
 
 class FrankySim:
-    """A franky-sim server on its own loopback address, started and stopped by the test."""
+    """A franky-sim server on its own loopback address, started and stopped by the test, stepped in lock
+    with its client while a motion runs (franky_sim_lockstep.py says why)."""
 
     def __init__(self, log: Path) -> None:
         self.host = f"127.{random.randint(1, 254)}.{random.randint(1, 254)}.{random.randint(2, 254)}"
         self.log = log
+        self.ticks_file = log.with_name("motion_ticks")
         self.proc: subprocess.Popen | None = None
 
     def start(self) -> FrankySim:
         out = open(self.log, "a")  # noqa: SIM115 (the server writes to it until stopped)
         self.proc = subprocess.Popen(
-            [str(BIN / "franky-sim"), "-s", "mujoco", "--hostname", self.host],
+            [sys.executable, str(LOCKSTEP), "--hostname", self.host, "--ticks-file", str(self.ticks_file)],
             stdout=out,
             stderr=subprocess.STDOUT,
             start_new_session=True,
@@ -51,6 +57,22 @@ class FrankySim:
                 raise RuntimeError(f"franky-sim did not start:\n{self.log.read_text()[-2000:]}")
             time.sleep(0.1)
         return self
+
+    def sessions(self) -> int:
+        """Client connections the server has had so far."""
+        return int(self.ticks_file.read_text().split()[0]) if self.ticks_file.exists() else 0
+
+    def wait_for_motion_tick(self, session: int, tick: int, proc: subprocess.Popen, timeout: float = 240) -> None:
+        """Until the server's `session`-th client has run `tick` motion ticks (ms of the arm's clock), while
+        the client `proc` runs: a point in a motion found by the arm's clock, not by the wall's."""
+        deadline = time.monotonic() + timeout
+        while True:
+            now = tuple(int(v) for v in self.ticks_file.read_text().split()) if self.ticks_file.exists() else (0, 0)
+            if now >= (session, tick):
+                return
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise AssertionError(f"the client ended or stalled at motion tick {now}, before {(session, tick)}")
+            time.sleep(0.05)
 
     def kill(self) -> None:
         if self.proc is not None and self.proc.poll() is None:
@@ -244,16 +266,17 @@ def test_server_killed_mid_motion_gives_one_line_and_keeps_the_dataset(demos, tm
     try:
         first = _hl(*args)
         assert first.returncode == 0, first.stderr
+        session = server.sessions() + 1
         proc = subprocess.Popen(
             [str(BIN / "hapticlog"), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
         )
-        time.sleep(12)  # start-up, connect, home, then well into the 20 s wipe
-        assert proc.poll() is None
+        server.wait_for_motion_tick(session, MID_WIPE_TICK, proc)
         server.kill()
         stdout, stderr = proc.communicate(timeout=120)
     finally:
         server.kill()
     assert proc.returncode == 2, stdout + stderr
+    assert "replayed" not in stdout  # lost mid-motion, not after it
     lines = stderr.strip().splitlines()
     assert len(lines) == 1 and f"franka_fr3 at {server.host}: lost the connection" in lines[0], stderr
     ds = LeRobotDataset("hapticlog/replays", root=out)  # the finished replay is intact
@@ -338,6 +361,7 @@ def test_the_dry_run_checks_the_drivers_own_box(sim, demos):
 
 def test_ctrl_c_in_a_replay_lifts_the_sponge_clear_and_says_so(sim, demos):
     args = _replay_args(sim.host)
+    session = sim.sessions() + 1
     proc = subprocess.Popen(
         [str(BIN / "hapticlog"), *args, "--dataset", str(demos), "--episode", "0", "--execute"],
         stdout=subprocess.PIPE,
@@ -345,7 +369,7 @@ def test_ctrl_c_in_a_replay_lifts_the_sponge_clear_and_says_so(sim, demos):
         text=True,
         preexec_fn=_sigint_default,
     )
-    time.sleep(12)  # into the wipe, the sponge on the table
+    sim.wait_for_motion_tick(session, MID_WIPE_TICK, proc)  # into the wipe
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130 and stderr.strip().endswith("hapticlog: interrupted"), stderr

@@ -10,7 +10,10 @@ talks to a real arm:
   world: +z up, the table top at `table_height`). The face is `tool_offset` beyond franky's end-effector
   frame along its z axis; the orientation is held face down. A target is handed to a streaming Cartesian
   impedance controller (franky's `CartesianImpedanceTracker`, 1 kHz inside libfranka) with the velocity
-  of the last step as feed-forward; `send_action` never blocks. A target outside the workspace box is
+  of the last step as feed-forward; on a real arm `send_action` never blocks. On a simulator (real time
+  not enforced) it waits until the arm's own clock is PERIOD past the previous command, so a simulator
+  running slower than the wall clock on a loaded machine still gets one target per 10 ms of its time
+  (on a real arm that clock is the wall clock and the wait is never needed). A target outside the workspace box is
   refused before anything is sent; a step longer than `max_relative_target` is clipped to it (as LeRobot's
   own arms do) and the clipped action is returned.
 * observation `{"x", "y", "z", "fx", "fy", "fz", "tx", "ty", "tz"}`: the measured face position and the
@@ -60,6 +63,7 @@ PERIOD = 0.01  # s, hapticlog's control period (100 Hz)
 FACE_DOWN = (1.0, 0.0, 0.0, 0.0)
 SETTLED_JOINT_SPEED = 1e-3  # rad/s: the arm is at rest after the move home
 SETTLE_TIMEOUT = 3.0  # s
+SIM_CLOCK_STALL = 1.0  # s of wall time a simulator's clock may stand still before a command goes anyway
 GUIDING_DAMPING = 20.0  # N s/m, translational, while a person guides the arm (no stiffness)
 
 
@@ -75,6 +79,7 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         self._arm: Any = None  # franky.Robot once connected
         self._tracker: Any = None  # the streaming impedance controller, started by the first command
         self._target: np.ndarray | None = None  # last commanded face position
+        self._sent_at: float | None = None  # the arm's clock (s) when it was commanded
         self._tare = np.zeros(6)
         self._kinaesthetic = False
         self._reflex_force = config.force_limit
@@ -191,10 +196,12 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         import franky
 
         with self._faults("commanding the arm"):
-            if not self._arm.is_in_control:
+            self._wait_for_a_simulators_clock()
+            if not self._arm.is_in_control:  # after the wait: the controller may have ended during it
                 self._raise_fault()
             velocity = (target - previous) / PERIOD
             self._tracker.set_target(self._ee_pose(target), franky.Twist(velocity, [0.0, 0.0, 0.0]))
+            self._sent_at = self._arm.state.time.to_sec()
         self._target = target
         return dict(zip(_POS, target.tolist(), strict=True))
 
@@ -326,6 +333,20 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
             while np.abs(np.asarray(self._arm.state.dq)).max() > SETTLED_JOINT_SPEED and time.monotonic() < deadline:
                 time.sleep(0.01)
         self._target = None
+        self._sent_at = None
+
+    def _wait_for_a_simulators_clock(self) -> None:
+        """Why: franky-sim steps on the wall clock only as fast as the machine lets it (measured: half
+        speed beside two busy processes on two cores), while LeRobot's and hapticlog's loops send a
+        target every 10 ms of wall time; unpaced, the arm then lags its stream and the tracking error
+        depends on the machine's load instead of on the driver."""
+        if self.config.enforces_realtime or self._sent_at is None:
+            return
+        due = self._sent_at + PERIOD
+        stall = time.monotonic() + SIM_CLOCK_STALL
+        arm = self._arm
+        while arm.is_in_control and arm.state.time.to_sec() < due and time.monotonic() < stall:
+            time.sleep(0.0005)
 
     def _ensure_tracker(self) -> None:
         if self._tracker is not None and self._arm.is_in_control:
@@ -342,7 +363,7 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
 
     def _stop_tracker(self) -> None:
         tracker, self._tracker = self._tracker, None
-        if tracker is None:
+        if tracker is None or not self._arm.is_in_control:  # nothing runs that could be stopped
             return
         with self._faults("stopping the controller"):
             tracker.stop()
