@@ -184,7 +184,7 @@ def test_lerobot_record_with_the_policy_operator_marks_a_replay_dataset(tmp_path
     from lerobot_teleoperator_hapticlog import record_checks
     from lerobot_teleoperator_hapticlog.record_checks import install_record_checks
 
-    from hapticlog.dataset import lerobot_recorded
+    from hapticlog.dataset.labels import KIND_INFO_KEY
     from hapticlog.robots import PyBulletIiwaConfig
     from hapticlog.robots.pybullet_iiwa import PyBulletIiwa
 
@@ -211,7 +211,7 @@ def test_lerobot_record_with_the_policy_operator_marks_a_replay_dataset(tmp_path
                 use_videos=False,
             )
         )
-        assert features["observation.sponge"]["info"] == {lerobot_recorded.RECORDED_KIND_KEY: "replay"}
+        assert features["observation.sponge"]["info"] == {KIND_INFO_KEY: "replay"}
         with pytest.raises(HapticlogError, match="records one episode per run"):
             draccus.parse(lerobot_record.RecordConfig, args=[*args, "--dataset.num_episodes=3"])
     finally:
@@ -234,3 +234,36 @@ def test_a_lerobot_recording_goes_through_mcap_with_its_phases(recorded, tmp_pat
     got, want = HapticDataset.open(back, "demo").episode(0), HapticDataset.open(hl, "demo").episode(0)
     np.testing.assert_array_equal(got.phase, want.phase)
     np.testing.assert_allclose(got.state, want.state, atol=1e-6)
+
+
+@pytest.mark.slow
+def test_lerobot_merges_a_lerobot_recording_with_a_hapticlog_dataset(recorded):
+    """`lerobot-edit-dataset --operation.type merge` of a lerobot-record demonstration and a `hapticlog
+    record demo` dataset: both recorders write the one kind mark, so LeRobot's merge (which compares
+    the features' info exactly) accepts them; LeRobotDataset reads the result, and hapticlog's reader
+    refuses it in one line (its episodes are in two frame alignments) naming `hapticlog dataset merge`."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from hapticlog.dataset.reader import HapticDataset
+
+    tmp, root, hl = recorded
+    out = tmp / "merged"
+    lerobot(
+        "edit-dataset",
+        "--new_repo_id=local/merged",
+        f"--new_root={out}",
+        "--operation.type=merge",
+        "--operation.repo_ids=['local/lr', 'local/hl']",
+        f"--operation.roots=['{root}', '{hl}']",
+        tmp=tmp,
+    )
+    ds = LeRobotDataset("local/merged", root=out)
+    assert ds.meta.total_episodes == 2
+    assert list(ds.meta.episodes["length"]) == [2401, 2400]
+    assert ds.meta.features["observation.sponge"]["info"] == {"hapticlog_kind": "demo"}
+    assert ds[0]["observation.force"].shape == (6,) and ds[2401]["observation.force"].shape == (6,)
+    with pytest.raises(HapticlogError, match=r"recorded by lerobot-record \(episode 0.*hapticlog dataset merge") as err:
+        HapticDataset.open(out)
+    assert "\n" not in str(err.value)
+    # each source still reads as before
+    assert HapticDataset.open(root, "demo").num_episodes == 1 and HapticDataset.open(hl, "demo").num_episodes == 1

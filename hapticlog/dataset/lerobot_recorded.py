@@ -8,9 +8,18 @@ instead, with nothing converted or added to the folder:
 
 * meta/hapticlog.json absent: a dataset whose info.json names robot_type pybullet_iiwa or lab_iiwa
   and has `observation.sponge` is a recording of one of hapticlog's operators; its kind is the one
-  the teleoperator plugin marked in that feature's `info` (RECORDED_KIND_KEY) at record time (`demo` for
+  the teleoperator plugin marked in that feature's `info` at record time (`demo` for
   hapticlog_demonstrator, `replay` for hapticlog_policy; `demo` for recordings made before the
-  mark) -- `lerobot_recorded_meta`;
+  mark) -- `lerobot_recorded_meta`. The mark is hapticlog's one kind mark, `hapticlog_kind`, the
+  same that hapticlog's writer puts there (dataset.labels), so LeRobot's merge, which compares the
+  features' `info` exactly, accepts a recording and a `hapticlog record demo` dataset together
+  (and still refuses a demo beside an exploration). Recordings made before that carry
+  OLD_RECORDED_KIND_KEY instead, still read. Which recorder made an episode is not a mark: it is in
+  the episode itself, its length (`recorded_by_lerobot_record`): the operators record one frame
+  more than the protocol (2401 frames, 2001 without the exploration), hapticlog's own episodes are
+  the protocol's (400, 2000, 2400). A dataset LeRobot's merge made of both is refused in one line
+  (`mixed_alignment`): its episodes are in two frame alignments and reading them as one would
+  shift one of the two by a frame;
 * meta/sponges.jsonl absent: each episode's sponge is its `observation.sponge`, as for every
   hapticlog dataset (hapticlog.dataset.labels);
 * the frames are read in hapticlog's alignment (`align_frames`): LeRobot stores each frame's
@@ -30,11 +39,13 @@ import numpy as np
 
 from hapticlog.dataset.files import HAPTICLOG_META
 from hapticlog.dataset.labels import SPONGE_KEY, feature_kind
-from hapticlog.episode import protocol_phases
+from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, protocol_phases
 from hapticlog.errors import HapticlogError
 
 ROBOT_TYPES = ("pybullet_iiwa", "lab_iiwa")
-RECORDED_KIND_KEY = "hapticlog_lerobot_record_kind"  # in observation.sponge's info, set at record time
+# the mark lerobot-record recordings carried in observation.sponge's info before they carried
+# hapticlog_kind (dataset.labels.KIND_INFO_KEY): read, never written
+OLD_RECORDED_KIND_KEY = "hapticlog_lerobot_record_kind"
 ALIGNMENT = "observation k+1 read as frame k (LeRobot stores the observation before each action); phases by frame"
 
 
@@ -46,11 +57,70 @@ def _info(root: Path) -> dict:
     return info if isinstance(info, dict) else {}
 
 
-def is_lerobot_recorded(root: str | Path) -> bool:
-    info = _info(Path(root))
-    # hapticlog's own datasets carry the label feature too, with their kind (dataset.labels)
+# the lengths of a lerobot-record episode of hapticlog's operators (record_checks.episode_frames):
+# through frame 2400 from frame 0, or from the wipe; hapticlog's own episodes are never these
+LEROBOT_RECORD_LENGTHS = (DEMO_FRAMES + 1, DEMO_FRAMES + 1 - EXPLORATION_FRAMES)
+
+
+def _old_marked(info: dict) -> str | None:
+    extra = ((info.get("features") or {}).get(SPONGE_KEY) or {}).get("info")
+    kind = extra.get(OLD_RECORDED_KIND_KEY) if isinstance(extra, dict) else None
+    return kind if kind in ("demo", "replay") else None
+
+
+def episode_lengths(root: Path) -> list[int]:
+    """Each episode's length from meta/episodes (LeRobot's per-episode metadata), [] if unreadable
+    (the reader's own checks refuse a damaged one, naming the file)."""
+    import pyarrow.parquet as pq
+
+    try:
+        return [
+            int(n)
+            for p in sorted((root / "meta/episodes").glob("*/*.parquet"))
+            for n in pq.read_table(p, columns=["length"]).column("length").to_pylist()
+        ]
+    except Exception:
+        return []
+
+
+def recorded_by_lerobot_record(root: Path) -> list[bool]:
+    """Per episode: whether lerobot-record recorded it (LeRobot's frame alignment), by its length."""
+    return [n in LEROBOT_RECORD_LENGTHS for n in episode_lengths(root)]
+
+
+def _candidate(info: dict) -> bool:
     features = info.get("features") or {}
-    return info.get("robot_type") in ROBOT_TYPES and SPONGE_KEY in features and feature_kind(info) is None
+    return info.get("robot_type") in ROBOT_TYPES and SPONGE_KEY in features
+
+
+def mixed_alignment(root: str | Path) -> str | None:
+    """One line refusing a dataset, without meta/hapticlog.json, whose episodes were recorded by both
+    lerobot-record and hapticlog (what LeRobot's merge of the two makes), else None."""
+    root = Path(root)
+    if (root / HAPTICLOG_META).exists() or not _candidate(_info(root)):
+        return None
+    by_lerobot = recorded_by_lerobot_record(root)
+    if all(by_lerobot) or not any(by_lerobot):
+        return None
+    a, b = by_lerobot.index(True), by_lerobot.index(False)
+    return (
+        f"{root} holds episodes recorded by lerobot-record (episode {a}, LeRobot's frame alignment: each "
+        f"observation read before its action) and by hapticlog (episode {b}, the observation measured after "
+        "it), as LeRobot's merge makes them, and reading them as one would shift one of the two by a frame: "
+        "merge them with `hapticlog dataset merge`, which reads each source in its own alignment"
+    )
+
+
+def is_lerobot_recorded(root: str | Path) -> bool:
+    root = Path(root)
+    info = _info(root)
+    if not _candidate(info):
+        return False
+    if _old_marked(info) is not None or feature_kind(info) is None:
+        return True  # an older recording's mark, or one made before any mark
+    # hapticlog_kind: written by both recorders; a recording's episodes have lerobot-record's lengths
+    by_lerobot = recorded_by_lerobot_record(root)
+    return bool(by_lerobot) and all(by_lerobot)
 
 
 def in_lerobot_alignment(root: str | Path) -> bool:
@@ -60,20 +130,15 @@ def in_lerobot_alignment(root: str | Path) -> bool:
     return not (Path(root) / HAPTICLOG_META).exists() and is_lerobot_recorded(root)
 
 
-def _marked(info: dict) -> str | None:
-    extra = ((info.get("features") or {}).get(SPONGE_KEY) or {}).get("info")
-    kind = extra.get(RECORDED_KIND_KEY) if isinstance(extra, dict) else None
-    return kind if kind in ("demo", "replay") else None
-
-
 def lerobot_recorded_meta(root: str | Path) -> dict | None:
     """hapticlog's dataset metadata for a lerobot-record recording of hapticlog's arm, else None."""
     root = Path(root)
     if not is_lerobot_recorded(root):
         return None
     info = _info(root)
+    kind = _old_marked(info) or feature_kind(info)
     return {
-        "kind": _marked(info) or "demo",
+        "kind": kind if kind in ("demo", "replay") else "demo",
         "format_version": 1,
         "recording": {"robot": info["robot_type"], "recorded_by": "lerobot-record", "alignment": ALIGNMENT},
     }

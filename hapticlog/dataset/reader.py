@@ -11,7 +11,12 @@ import numpy as np
 from hapticlog.dataset.files import FORMAT_VERSION, HAPTICLOG_META, KINDS, RESTORE, a_dataset, one_line, read_json
 from hapticlog.dataset.labels import SPONGE_KEY, feature_kind, read_sponges
 from hapticlog.dataset.lerobot_format import DEFAULT_FEATURES
-from hapticlog.dataset.lerobot_recorded import align_frames, in_lerobot_alignment, lerobot_recorded_meta
+from hapticlog.dataset.lerobot_recorded import (
+    align_frames,
+    in_lerobot_alignment,
+    lerobot_recorded_meta,
+    mixed_alignment,
+)
 from hapticlog.dataset.verify import check_info, read_commit, read_task_names
 from hapticlog.episode import (
     ACTION_KEY,
@@ -38,11 +43,13 @@ def read_hapticlog_meta(root: str | Path) -> dict:
         raise HapticlogError(f"{root} is not a LeRobot dataset (no meta/info.json)")
     path = root / HAPTICLOG_META
     carried = feature_kind(read_json(root / "meta/info.json"))  # the kind LeRobot's tools keep (dataset.labels)
+    if not path.exists() and (mixed := mixed_alignment(root)) is not None:
+        raise HapticlogError(mixed)  # LeRobot's merge of a lerobot-record recording and a hapticlog dataset
+    if not path.exists() and (recorded := lerobot_recorded_meta(root)) is not None:
+        return recorded  # recorded by lerobot-record (hapticlog.dataset.lerobot_recorded)
     if not path.exists() and carried in KINDS:
         # meta/hapticlog.json dropped by LeRobot's tools (delete_episodes, split, merge, aggregate)
         return {"kind": carried, "format_version": FORMAT_VERSION, "recording": {}}
-    if not path.exists() and (recorded := lerobot_recorded_meta(root)) is not None:
-        return recorded  # recorded by lerobot-record (hapticlog.dataset.lerobot_recorded)
     if not path.exists():
         raise HapticlogError(f"{root} is a LeRobot dataset but was not recorded by hapticlog (no {HAPTICLOG_META})")
     meta = read_json(path)

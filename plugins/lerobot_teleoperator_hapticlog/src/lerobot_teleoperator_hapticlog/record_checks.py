@@ -37,8 +37,10 @@ line naming the flags to change, what a hapticlog operator cannot record. Only r
   timer must cover the episode's frames at that rate with LOOP_MARGIN to spare.
 
 The kind. The operator is known here, not in the dataset LeRobot writes, so the kind is written
-into `observation.sponge`'s `info` (hapticlog.dataset.lerobot_recorded.RECORDED_KIND_KEY): a policy
-run is read as a `replay` dataset, a demonstration as a `demo` one. lerobot-record builds the
+into `observation.sponge`'s `info` as hapticlog's one kind mark, `hapticlog_kind`
+(hapticlog.dataset.labels.KIND_INFO_KEY, the mark hapticlog's own writer puts there, so LeRobot's
+merge accepts a recording beside a `hapticlog record demo` dataset): a policy run is read as a
+`replay` dataset, a demonstration as a `demo` one. lerobot-record builds the
 features with `combine_feature_dicts`, which keeps only dtype, names and shape of a vector, so
 the name lerobot_record calls is wrapped to add it to the result (as episode_end wraps
 init_keyboard_listener).
@@ -61,8 +63,8 @@ import shutil
 import time
 from pathlib import Path
 
-from hapticlog.dataset.labels import SPONGE_KEY
-from hapticlog.dataset.lerobot_recorded import RECORDED_KIND_KEY, ROBOT_TYPES
+from hapticlog.dataset.labels import KIND_INFO_KEY, SPONGE_KEY
+from hapticlog.dataset.lerobot_recorded import ROBOT_TYPES
 from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, FPS, POSITION_NAMES
 from hapticlog.errors import HapticlogError
 
@@ -228,7 +230,7 @@ def _marking(original):
     def combine_feature_dicts(*dicts):
         out = original(*dicts)
         if _KIND and SPONGE_KEY in out:
-            out[SPONGE_KEY]["info"] = {RECORDED_KIND_KEY: _KIND[0]}
+            out[SPONGE_KEY]["info"] = {KIND_INFO_KEY: _KIND[0]}
         return out
 
     combine_feature_dicts._hapticlog_kind = True  # type: ignore[attr-defined]

@@ -19,8 +19,11 @@ from pathlib import Path
 from .checkpoint_haptic_lfd import load_checkpoint
 from .configuration_haptic_lfd import HapticLfdError
 
-# set in observation.sponge's info by hapticlog's lerobot-record plugins (hapticlog.dataset.lerobot_recorded)
-_RECORDED_KIND_KEY = "hapticlog_lerobot_record_kind"
+# the dataset kind in observation.sponge's info (hapticlog.dataset.labels): written by hapticlog's
+# writer and, since both recorders write one mark, by its lerobot-record plugins; recordings made
+# before that carry _OLD_RECORDED_KIND_KEY (hapticlog.dataset.lerobot_recorded), still read
+_KIND_KEY = "hapticlog_kind"
+_OLD_RECORDED_KIND_KEY = "hapticlog_lerobot_record_kind"
 
 # Fields the encoder and its wrench scaling depend on: the new policy must share them.
 _ENCODER_FIELDS = (
@@ -68,18 +71,20 @@ def prepare_for_lerobot_train(policy, ds_meta) -> None:
             "`hapticlog train lfd --no-pretrain`"
         )
     need = c.exploration_frames + c.motion_frames
-    marked = ((ds_meta.features.get("observation.sponge") or {}).get("info") or {}).get(_RECORDED_KIND_KEY)
-    if marked == "replay":
+    info = (ds_meta.features.get("observation.sponge") or {}).get("info") or {}
+    old_mark = info.get(_OLD_RECORDED_KIND_KEY)
+    kind = old_mark or info.get(_KIND_KEY)
+    if kind == "replay":
         raise HapticLfdError(
-            "the dataset is a policy run recorded by lerobot-record --teleop.type=hapticlog_policy, not "
+            "the dataset is a policy run (lerobot-record --teleop.type=hapticlog_policy, hapticlog replay), not "
             "demonstrations: train on demonstrations (--teleop.type=hapticlog_demonstrator, hapticlog record demo)"
         )
-    if marked == "demo":
-        # hapticlog_demonstrator records one frame more (its last observation is the one after the wipe's
-        # last action); the sampler still starts only at each episode's first frame
+    lengths = list(ds_meta.episodes["length"])
+    if old_mark == "demo" or (kind in (None, "demo") and lengths and all(n == need + 1 for n in lengths)):
+        # hapticlog_demonstrator in lerobot-record records one frame more (its last observation is the one
+        # after the wipe's last action); the sampler still starts only at each episode's first frame
         need += 1
         c.extra_last_frames = 1
-    lengths = list(ds_meta.episodes["length"])
     bad = [i for i, n in enumerate(lengths) if n != need]
     if bad:
         raise HapticLfdError(
