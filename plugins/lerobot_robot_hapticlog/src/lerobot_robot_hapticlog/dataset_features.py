@@ -23,6 +23,7 @@ from lerobot.utils.constants import OBS_STR
 
 from hapticlog.dataset.lerobot_recorded import SPONGE_KEY
 from hapticlog.episode import FORCE_KEY, POSITION_NAMES, STATE_KEY, WRENCH_NAMES
+from hapticlog.lerobot_version import check_lerobot_version, require
 from hapticlog.sponges import SPONGE_NAMES
 
 HAPTICLOG_GROUPS = {FORCE_KEY: WRENCH_NAMES, STATE_KEY: POSITION_NAMES, SPONGE_KEY: SPONGE_NAMES}
@@ -45,6 +46,8 @@ def _grouped(original, hw_features: dict, prefix: str, use_video: bool = True) -
 
 def install_feature_groups() -> None:
     """Idempotent: wrap pipeline_features.hw_to_dataset_features once."""
+    check_lerobot_version()
+    require(pipeline_features, "hw_to_dataset_features")
     current = pipeline_features.hw_to_dataset_features
     if getattr(current, "_hapticlog_groups", False):
         return

@@ -40,7 +40,11 @@ def record_modules() -> list:
 
 def install_episode_end() -> None:
     """Idempotent: wrap `init_keyboard_listener` in lerobot-record's module, if it is loaded."""
+    from hapticlog.lerobot_version import check_lerobot_version, require
+
     for module in record_modules():
+        check_lerobot_version()
+        require(module, "init_keyboard_listener")
         current = getattr(module, "init_keyboard_listener", None)
         if current is not None and not getattr(current, "_hapticlog_episode_end", False):
             module.init_keyboard_listener = _remembering(current)  # type: ignore[attr-defined]

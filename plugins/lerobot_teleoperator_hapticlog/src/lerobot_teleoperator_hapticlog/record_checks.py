@@ -253,7 +253,12 @@ def _cleaning(original):
 def install_record_checks() -> None:
     """Idempotent: run check_record_config after RecordConfig's own __post_init__, mark the kind in
     the features lerobot-record combines, and remove the folder of a failed run that saved nothing."""
+    from hapticlog.lerobot_version import check_lerobot_version, require
+
     for module in record_modules():
+        check_lerobot_version()
+        for name in ("combine_feature_dicts", "record", "RecordConfig"):
+            require(module, name)
         if not getattr(module.combine_feature_dicts, "_hapticlog_kind", False):
             module.combine_feature_dicts = _marking(module.combine_feature_dicts)
         if not getattr(module.record, "_hapticlog_cleanup", False):
