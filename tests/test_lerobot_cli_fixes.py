@@ -267,3 +267,23 @@ def test_lerobot_merges_a_lerobot_recording_with_a_hapticlog_dataset(recorded):
     assert "\n" not in str(err.value)
     # each source still reads as before
     assert HapticDataset.open(root, "demo").num_episodes == 1 and HapticDataset.open(hl, "demo").num_episodes == 1
+
+
+def test_recordings_with_the_old_recorder_mark_still_read_as_lerobot_recordings(tmp_path):
+    """Recordings made before both recorders wrote `hapticlog_kind` carry hapticlog_lerobot_record_kind."""
+    import json
+
+    from hapticlog.dataset.lerobot_recorded import in_lerobot_alignment, lerobot_recorded_meta
+
+    sponge = {"dtype": "float32", "shape": [3], "names": ["stiffness", "lateral_friction", "spinning_friction"]}
+    for kind in ("demo", "replay"):
+        root = tmp_path / kind
+        (root / "meta").mkdir(parents=True)
+        info = {
+            "robot_type": "pybullet_iiwa",
+            "features": {"observation.sponge": {**sponge, "info": {"hapticlog_lerobot_record_kind": kind}}},
+        }
+        (root / "meta/info.json").write_text(json.dumps(info))
+        meta = lerobot_recorded_meta(root)
+        assert meta is not None and meta["kind"] == kind and meta["recording"]["recorded_by"] == "lerobot-record"
+        assert in_lerobot_alignment(root)
