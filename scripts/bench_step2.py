@@ -5,7 +5,7 @@ decoders per replicate, 20 replicates on 2 cores, as pre-registered).
     .venv/bin/python scripts/bench_step2.py [EPOCHS]
 
 Trains the replicate's step-2 models on random data of the study's shapes, stacked as the study
-stacks them (hapticlog.study.lab_study.generate_all: the 32 frozen-encoder decoders of the 4 splits in
+stacks them (hapticlog.study.lab_models.generate_all: the 32 frozen-encoder decoders of the 4 splits in
 one batched loop, the 8 joint baselines in another; 6 or 8 demonstrations each; one thread, as each
 study worker runs), and reports CPU seconds per replicate at 10 000 epochs. Beside it, torch's fused
 Adam step alone on the same number of parameters: a part that a faster forward and backward pass
@@ -41,14 +41,14 @@ def _adam_seconds(n_params: int, steps: int) -> float:
 def main() -> None:
     import torch
 
-    from hapticlog.study import lab_study
+    from hapticlog.study import lab_models
     from hapticlog.study.cells import PRIMARY
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("epochs", nargs="?", type=int, default=200)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    config = dataclasses.replace(lab_study.policy_config(PRIMARY), lfd_epochs=args.epochs)
+    config = dataclasses.replace(lab_models.policy_config(PRIMARY), lfd_epochs=args.epochs)
     rng = np.random.default_rng(0)
     L = config.latent_dim
     scale = PRIMARY.lfd_epochs / args.epochs
@@ -64,9 +64,9 @@ def main() -> None:
             }
             for i in range(k)
         ]
-        lab_study._train(dataclasses.replace(config, lfd_epochs=5), jobs[:1], joint)  # warm-up
+        lab_models.train_decoders(dataclasses.replace(config, lfd_epochs=5), jobs[:1], joint)  # warm-up
         t = time.process_time()
-        policies, _ = lab_study._train(config, jobs, joint)
+        policies, _ = lab_models.train_decoders(config, jobs, joint)
         seconds = (time.process_time() - t) * scale
         parts = ("motion_decoder", "encoder") if joint else ("motion_decoder",)
         n = k * sum(p.numel() for part in parts for p in getattr(policies[0], part).parameters())

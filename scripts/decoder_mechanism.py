@@ -7,8 +7,8 @@ acceleration, and how many of them the replay plan check refuses.
         [--json PATH] [--from-json PATH]
 
 Data. Registration 1's replicate 0 (`CELLS["template"]`, `replicate_seeds(cell, 0)`: the replicate
-the independent review measured), made by the study's own code in hapticlog/study/lab_study.py:
-`_lab_robot` with the replicate's lab seed, `lab_data` (the 12 grid sponges' exploration and
+the independent review measured), made by the study's own code in hapticlog/study/lab_study.py and lab_models.py:
+`lab_robot` with the replicate's lab seed, `lab_data` (the 12 grid sponges' exploration and
 demonstration, trial 0; the 200 probe explorations are skipped: they are recorded after the grid, so
 the grid data are the same), per split the training demonstrations' statistics (`compute_stats`),
 their scaled motions (`_scaled_motion`) and the oracle posterior (`oracle_posterior`: true log k,
@@ -23,7 +23,7 @@ the split's test sponges: 20 test motions (stiffness splits 6 each, friction spl
 
 Training. The study's step 2: 10 000 epochs, full batch, Adam lr 1e-3, z sampled from the posterior
 (std 3e-7), dropout 0.1, the 4 splits' models in one batched `lfd_core` call (K = 4) with the
-posteriors given, as `lab_study._train` does (the study batched them with the other encoders'
+posteriors given, as `lab_models.train_decoders` does (the study batched them with the other encoders'
 models, K = 32: see Checks). Options `lfd_core` has no argument for: zero-initialised output layer
 (the policies are built by `init_policies` and their output layer's weight, bias or both zeroed
 before `lfd_core`); weight decay (`lfd_loop` below: lfd_core's loop, same loss, noise streams and
@@ -273,7 +273,7 @@ def layer_inputs(state: dict, z: np.ndarray, hidden: bool) -> np.ndarray:
 
 
 def fit(config, jobs: list[dict], epochs: int, spec: Spec):
-    """Train the jobs' decoders (one per split) in one batch, as lab_study._train does. Returns the
+    """Train the jobs' decoders (one per split) in one batch, as lab_models.train_decoders does. Returns the
     trained policies (eval mode), their motion decoders' initial state dicts and the loss history."""
     import torch
 
@@ -315,7 +315,7 @@ def make_data(say) -> dict:
     cell = CELLS["template"]
     seeds = ls.replicate_seeds(cell, REPLICATE)
     t0 = time.perf_counter()
-    robot = ls._lab_robot(cell, seeds["lab"])
+    robot = ls.lab_robot(cell, seeds["lab"])
     # the probe explorations come after the grid's in lab_data: skipping them leaves the grid's data
     lab = ls.lab_data(dataclasses.replace(cell, probe_explorations=0), robot, seeds)
     say(f"lab data (registration 1, replicate {REPLICATE}): {time.perf_counter() - t0:.0f} s")
@@ -323,16 +323,17 @@ def make_data(say) -> dict:
 
 
 def config_for(cell, spec: Spec, epochs: int):
-    from hapticlog.study import lab_study as ls
+    from hapticlog.study import lab_models as lm
 
     extra = {} if spec.dropout is None else {"motion_decoder_dropout": spec.dropout}
-    return ls.policy_config(dataclasses.replace(cell, architecture=spec.architecture, lfd_epochs=epochs), **extra)
+    return lm.policy_config(dataclasses.replace(cell, architecture=spec.architecture, lfd_epochs=epochs), **extra)
 
 
 def split_jobs(data: dict, config) -> list[dict]:
     """Per split: oracle posteriors of the training sponges, their scaled motions, the study's seed,
     the test sponges' latents, the motion statistics."""
     import lerobot_policy_haptic_lfd as plugin
+    from hapticlog.study import lab_models as lm
     from hapticlog.study import lab_study as ls
     from hapticlog.study.config import split_sponges
 
@@ -344,14 +345,14 @@ def split_jobs(data: dict, config) -> list[dict]:
         train, test = split_sponges(split)
         tr, te = [index[n] for n in train], [index[n] for n in test]
         stats = plugin.compute_stats(config, forces=lab["grid_force"][tr], motion=lab["demo_state"][tr])
-        oracle = ls.oracle_posterior(lab["grid_labels"], lab["grid_labels"][tr], L)
+        oracle = lm.oracle_posterior(lab["grid_labels"], lab["grid_labels"][tr], L)
         jobs.append(
             {
                 "split": split,
                 "train": train,
                 "test": test,
                 "x": oracle[tr],
-                "y": ls._scaled_motion(config, stats, lab["grid_force"][tr], lab["demo_state"][tr]),
+                "y": lm.scaled_motion(config, stats, lab["grid_force"][tr], lab["demo_state"][tr]),
                 "z_train": oracle[tr, :L],
                 "z_test": oracle[te, :L],
                 "stats": {k: v for k, v in stats.items() if k != "observation.force"},
@@ -394,6 +395,7 @@ def motion_rows(data: dict, motions: list[np.ndarray], sponges: list[str]) -> di
 
 
 def measure(data: dict, names: list[str], epochs: int, loop_check: bool, say) -> dict:
+    from hapticlog.study import lab_models as lm
     from hapticlog.study import lab_study as ls
 
     cell, lab = data["cell"], data["lab"]
@@ -429,7 +431,7 @@ def measure(data: dict, names: list[str], epochs: int, loop_check: bool, say) ->
                 test_off.append(float(np.sqrt(np.mean(r**2))))
                 rough = np.diff(r.reshape(config.motion_frames, config.motion_channels), n=2, axis=0)
                 test_rough.append(float(np.sqrt(np.mean(rough**2))))
-            generated = ls._decode(config, policy, job["stats"], job["z_test"])
+            generated = lm.decode(config, policy, job["stats"], job["z_test"])
             if spec.lowpass:
                 generated = np.stack([lowpass(m, job["cutoff_hz"]) for m in generated])
             motions += list(generated)
