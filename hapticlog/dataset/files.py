@@ -129,6 +129,32 @@ _AT_FDCWD = -100
 _UNSUPPORTED = {errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EXDEV}
 
 
+def write_frames(path: Path, schema, columns: dict) -> None:
+    """A data file: Arrow arrays straight from numpy, in the schema (and HF metadata) LeRobot derives
+    from the features: `datasets.Dataset.from_dict` would encode every row in Python, ~15 ms/episode."""
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    arrays = []
+    for field in schema:
+        values = columns[field.name]
+        if pa.types.is_fixed_size_list(field.type):
+            flat = pa.array(np.ascontiguousarray(values).reshape(-1), type=field.type.value_type)
+            arrays.append(pa.FixedSizeListArray.from_arrays(flat, type=field.type))
+        else:
+            arrays.append(pa.array(values, type=field.type))
+    write_parquet_atomically(pq, pa.Table.from_arrays(arrays, schema=schema), path)
+
+
+def write_rows(path: Path, rows: list[dict]) -> None:
+    """An episodes-metadata file: one row per episode."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    write_parquet_atomically(pq, pa.Table.from_pylist(rows), path)
+
+
 def _renameat2(a: Path, b: Path, flags: int) -> None:
     libc = ctypes.CDLL(None, use_errno=True)
     fn = getattr(libc, "renameat2", None)

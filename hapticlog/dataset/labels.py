@@ -160,3 +160,13 @@ def read_sponges(root: Path, info: dict) -> tuple[list[dict], list[Sponge]]:
 def _label(sponge: Sponge) -> str:
     values = ", ".join(f"{v:g}" for v in sponge.values)
     return f"{sponge.name} ({values})" if sponge.name else f"({values})"
+
+
+def committed_sponge_lines(root: Path, info: dict) -> list[str]:
+    """The meta/sponges.jsonl lines of the `info["total_episodes"]` committed episodes; rebuilt from
+    the labels in the data when the file is gone (a dataset LeRobot's tools rewrote)."""
+    path = root / SPONGES_META
+    if path.exists():
+        return path.read_text().splitlines()[: info["total_episodes"]]
+    records, _ = read_sponges(root, info)
+    return [json.dumps(record) for record in records]

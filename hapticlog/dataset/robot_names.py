@@ -35,3 +35,11 @@ def check_robot_type(name: object, what: str) -> str:
         )
     assert isinstance(name, str)
     return name
+
+
+def robot_type_of(recording: dict | None) -> str:
+    """LeRobot's `robot_type` of a new dataset: the robot that recorded it (`recording["robot"]`),
+    else UNKNOWN_ROBOT ("unknown"). Not the source it was imported from: "mcap" is no robot, and
+    LeRobot's tools and `hapticlog dataset` read robot_type as the robot's name."""
+    recording = recording or {}
+    return str(recording.get("robot") or UNKNOWN_ROBOT)

@@ -51,6 +51,15 @@ def numbered_files(folder: Path) -> dict[tuple[int, int], Path]:
     return dict(sorted(found.items()))
 
 
+def next_file_number(root: Path, chunks_size: int) -> int:
+    """Past every data and episodes-metadata file there is under `root`, so no commit can land on one."""
+    keys = [*numbered_files(root / "data"), *numbered_files(root / "meta/episodes")]
+    if not keys:
+        return 0
+    chunk, file = max(keys)
+    return chunk * chunks_size + file + 1
+
+
 def _type_ok(got, want, lists_ok: bool) -> bool:
     """`got` is `want`, or (`lists_ok`) a variable-size list of `want`'s fixed-size list values:
     what LeRobot's merge and aggregate write (pandas keeps no list sizes)."""

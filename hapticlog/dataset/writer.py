@@ -62,19 +62,20 @@ from hapticlog.dataset.files import (
     refuse_inside_dataset,
     remove_stale_workspaces,
     sibling_workspace,
+    write_frames,
     write_info,
     write_parquet_atomically,
+    write_rows,
     write_stats,
 )
-from hapticlog.dataset.labels import SPONGE_KEY, read_sponges, sponge_feature, sponge_values
+from hapticlog.dataset.frames import frames_and_rows
+from hapticlog.dataset.labels import SPONGE_KEY, committed_sponge_lines, sponge_feature
 from hapticlog.dataset.lerobot_format import (
     DEFAULT_DATA_PATH,
     DEFAULT_EPISODES_PATH,
     DEFAULT_TASKS_PATH,
     INFO_PATH,
     aggregate_stats,
-    episode_stats_fast,
-    flatten_dict,
     hf_arrow_schema,
     load_info,
     load_stats,
@@ -85,15 +86,12 @@ from hapticlog.dataset.lerobot_format import (
 from hapticlog.dataset.lerobot_recorded import in_lerobot_alignment
 from hapticlog.dataset.reader import HapticDataset, read_hapticlog_meta
 from hapticlog.dataset.repair import repair_commit
-from hapticlog.dataset.robot_names import UNKNOWN_ROBOT
-from hapticlog.dataset.verify import numbered_files, verify_for_append
+from hapticlog.dataset.robot_names import robot_type_of
+from hapticlog.dataset.verify import next_file_number, verify_for_append
 from hapticlog.episode import (
-    ACTION_KEY,
     FEATURES,
-    FORCE_KEY,
     FPS,
     PHASES,
-    STATE_KEY,
     Episode,
 )
 from hapticlog.errors import HapticlogError
@@ -128,7 +126,7 @@ class HapticDatasetWriter:
         # Files this writer wrote for the pending commit: the only existing files it may replace
         # (when a commit interrupted part-way runs again).
         self._uncommitted: set[Path] = set()
-        self._file_number = self._next_file_number()
+        self._file_number = next_file_number(staged or self.root, self.info.chunks_size)
         self._swap = staged is None and can_exchange(self.root.parent)
         self._join_if_created_meanwhile = False  # open_or_create sets it
 
@@ -307,45 +305,16 @@ class HapticDatasetWriter:
         chunk, file = chunk_file(self._file_number, self.info.chunks_size)
         first_episode = self.info.total_episodes
         first_frame = self.info.total_frames
-        phase_to_task = np.array([tasks.get(p, -1) for p in PHASES], dtype=np.int64)
-
-        columns: dict[str, list[np.ndarray]] = {k: [] for k in self.schema.names}
-        episode_rows: list[dict] = []
-        episode_stats: list[dict] = []
-        frame = first_frame
-        for offset, (ep, sponge, _) in enumerate(pending):
-            n = len(ep)
-            ep_index = first_episode + offset
-            buffer = {
-                FORCE_KEY: ep.force,
-                STATE_KEY: ep.state,
-                ACTION_KEY: ep.action,
-                "timestamp": (np.arange(n) / FPS).astype(np.float32),
-                "frame_index": np.arange(n, dtype=np.int64),
-                "episode_index": np.full(n, ep_index, dtype=np.int64),
-                "index": np.arange(frame, frame + n, dtype=np.int64),
-                "task_index": phase_to_task[ep.phase],
-                SPONGE_KEY: sponge_values(sponge, n),  # a column only where the dataset has the feature
-            }
-            buffer = {key: buffer[key] for key in columns}
-            for key in columns:
-                columns[key].append(buffer[key])
-            stats = episode_stats_fast(buffer)
-            episode_stats.append(stats)
-            row = {
-                "episode_index": ep_index,
-                "tasks": [PHASES[i] for i in dict.fromkeys(ep.phase.tolist())],
-                "length": n,
-                "data/chunk_index": chunk,
-                "data/file_index": file,
-                "dataset_from_index": frame,
-                "dataset_to_index": frame + n,
-            }
-            row.update({k: np.asarray(v).tolist() for k, v in flatten_dict({"stats": stats}).items()})
-            row["meta/episodes/chunk_index"] = chunk
-            row["meta/episodes/file_index"] = file
-            episode_rows.append(row)
-            frame += n
+        columns, episode_rows, episode_stats = frames_and_rows(
+            [(ep, sponge) for ep, sponge, _ in pending],
+            self.schema.names,
+            tasks,
+            chunk,
+            file,
+            first_episode,
+            first_frame,
+        )
+        frame = first_frame + len(columns["index"])
 
         data_rel = Path(DEFAULT_DATA_PATH.format(chunk_index=chunk, file_index=file))
         episodes_rel = Path(DEFAULT_EPISODES_PATH.format(chunk_index=chunk, file_index=file))
@@ -355,11 +324,11 @@ class HapticDatasetWriter:
                     f"{self.root / rel} already exists; refusing to overwrite it (nothing was changed)"
                 )
         self._uncommitted |= {data_rel, episodes_rel}
-        self._write_data_file(here / data_rel, {k: np.concatenate(v) for k, v in columns.items()})
-        self._write_episodes_file(here / episodes_rel, episode_rows)
+        write_frames(here / data_rel, self.schema, columns)
+        write_rows(here / episodes_rel, episode_rows)
         new_stats = aggregate_stats(([self.stats] if self.stats else []) + episode_stats)
         write_stats(new_stats, here)
-        committed = self._committed_sponge_lines(here, first_episode)
+        committed = committed_sponge_lines(here, {**self.info.to_dict(), "total_episodes": first_episode})
         committed += [
             json.dumps({"episode_index": first_episode + offset, **sponge.to_json(), **(extra or {})})
             for offset, (_, sponge, extra) in enumerate(pending)
@@ -395,24 +364,6 @@ class HapticDatasetWriter:
 
     # -- internals -----------------------------------------------------------------------------
 
-    def _next_file_number(self) -> int:
-        """Past every data and episodes-metadata file there is, so no commit can land on one."""
-        here = self._staged or self.root
-        keys = [*numbered_files(here / "data"), *numbered_files(here / "meta/episodes")]
-        if not keys:
-            return 0
-        chunk, file = max(keys)
-        return chunk * self.info.chunks_size + file + 1
-
-    def _committed_sponge_lines(self, here: Path, total: int) -> list[str]:
-        """The meta/sponges.jsonl lines of the committed episodes; rebuilt from the labels in the
-        data when the file is gone (a dataset LeRobot's tools rewrote)."""
-        path = here / SPONGES_META
-        if path.exists():
-            return path.read_text().splitlines()[:total]
-        records, _ = read_sponges(here, {**self.info.to_dict(), "total_episodes": total})
-        return [json.dumps(record) for record in records]
-
     def _write_tasks(self, here: Path, phase_indices: Iterable[int]) -> dict[str, int]:
         """The tasks after this commit (the committed ones, then any new phase), written into `here`."""
         import pyarrow.parquet as pq
@@ -423,38 +374,6 @@ class HapticDatasetWriter:
         if tasks != self.tasks or not (here / DEFAULT_TASKS_PATH).exists():
             write_parquet_atomically(pq, tasks_table(tasks), here / DEFAULT_TASKS_PATH)
         return tasks
-
-    def _write_data_file(self, path: Path, columns: dict[str, np.ndarray]) -> None:
-        """Arrow arrays straight from numpy, in the schema (and HF metadata) LeRobot derives from the
-        features: `datasets.Dataset.from_dict` would encode every row in Python, ~15 ms/episode."""
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
-        schema = self.schema
-        arrays = []
-        for field in schema:
-            values = columns[field.name]
-            if pa.types.is_fixed_size_list(field.type):
-                flat = pa.array(np.ascontiguousarray(values).reshape(-1), type=field.type.value_type)
-                arrays.append(pa.FixedSizeListArray.from_arrays(flat, type=field.type))
-            else:
-                arrays.append(pa.array(values, type=field.type))
-        write_parquet_atomically(pq, pa.Table.from_arrays(arrays, schema=schema), path)
-
-    def _write_episodes_file(self, path: Path, rows: list[dict]) -> None:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
-        table = pa.Table.from_pylist(rows)
-        write_parquet_atomically(pq, table, path)
-
-
-def robot_type_of(recording: dict | None) -> str:
-    """LeRobot's `robot_type` of a new dataset: the robot that recorded it (`recording["robot"]`),
-    else UNKNOWN_ROBOT ("unknown"). Not the source it was imported from: "mcap" is no robot, and
-    LeRobot's tools and `hapticlog dataset` read robot_type as the robot's name."""
-    recording = recording or {}
-    return str(recording.get("robot") or UNKNOWN_ROBOT)
 
 
 def write_dataset(
