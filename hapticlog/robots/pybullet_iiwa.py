@@ -17,6 +17,7 @@ from lerobot.robots.config import RobotConfig
 from lerobot.robots.robot import Robot
 
 from hapticlog.errors import HapticlogError
+from hapticlog.robots.contact import start_exploration
 from hapticlog.robots.sim.arm import SimArm, SimArmConfig
 from hapticlog.sponges import SPONGE_NAMES, Sponge, parse_one_sponge
 
@@ -98,8 +99,6 @@ class PyBulletIiwa(SimArm, Robot):
         self._connected()
 
     def _connected(self) -> None:
-        from hapticlog.record.exploration import start_exploration
-
         _CONNECTED.add(self)
         if getattr(self.config, "start", "home") == "contact":
             self.contact_start = start_exploration(self)
