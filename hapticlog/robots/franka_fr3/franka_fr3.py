@@ -10,10 +10,8 @@ talks to a real arm:
   world: +z up, the table top at `table_height`). The face is `tool_offset` beyond franky's end-effector
   frame along its z axis; the orientation is held face down. A target is handed to a streaming Cartesian
   impedance controller (franky's `CartesianImpedanceTracker`, 1 kHz inside libfranka) with the velocity
-  of the last step as feed-forward; on a real arm `send_action` never blocks. On a simulator (real time
-  not enforced) it waits until the arm's own clock is PERIOD past the previous command, so a simulator
-  running slower than the wall clock on a loaded machine still gets one target per 10 ms of its time
-  (on a real arm that clock is the wall clock and the wait is never needed). A target outside the workspace box is
+  of the last step as feed-forward; on a real arm `send_action` never blocks (on a simulator it waits
+  for the arm's own clock: `_wait_for_a_simulators_clock`). A target outside the workspace box is
   refused before anything is sent; a step longer than `max_relative_target` is clipped to it (as LeRobot's
   own arms do) and the clipped action is returned.
 * observation `{"x", "y", "z", "fx", "fy", "fz", "tx", "ty", "tz"}`: the measured face position and the
@@ -336,10 +334,10 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         self._sent_at = None
 
     def _wait_for_a_simulators_clock(self) -> None:
-        """Why: franky-sim steps on the wall clock only as fast as the machine lets it (measured: half
-        speed beside two busy processes on two cores), while LeRobot's and hapticlog's loops send a
-        target every 10 ms of wall time; unpaced, the arm then lags its stream and the tracking error
-        depends on the machine's load instead of on the driver."""
+        """On a simulator (real time not enforced), until the arm's clock is PERIOD past the previous
+        command. franky-sim runs only as fast as the machine lets it (half speed beside two busy
+        processes on two cores) while LeRobot's and hapticlog's loops send a target per 10 ms of wall
+        time: unpaced, the arm lags its stream by the machine's load. A real arm's clock is the wall's."""
         if self.config.enforces_realtime or self._sent_at is None:
             return
         due = self._sent_at + PERIOD
