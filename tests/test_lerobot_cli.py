@@ -263,6 +263,43 @@ def test_lerobot_train_trains_step_2_as_hapticlog_train_lfd_does(step2_inputs):
 
 
 @pytest.mark.slow
+def test_lerobot_train_samples_are_what_lerobots_loader_gives_for_the_2400_delta_frames(step2_inputs, lerobot_demo):
+    """lerobot-train asks LeRobot's loader for one frame per sample and the pre-processor reads the
+    exploration and wipe from the episode's frames (EpisodeWindows): the same tensors, bit for bit,
+    as LeRobot's loader returns with delta_timestamps for observation frames 0..399 and action
+    frames 400..2399, from each episode's first frame (the only frame the sampler draws), for a
+    hapticlog recording (2400 frames an episode) and a lerobot-record one (2401)."""
+    import torch
+    from lerobot.datasets import LeRobotDataset
+
+    from lerobot_policy_haptic_lfd import ACTION_KEY, FORCE_KEY, HapticLfdConfig, HapticLfdError
+    from lerobot_policy_haptic_lfd.lerobot_train_haptic_lfd import EpisodeWindows
+
+    _, _, demos = step2_inputs
+    config = HapticLfdConfig()
+    e, m = config.exploration_frames, config.motion_frames
+    for root in (demos, lerobot_demo):
+        fps = LeRobotDataset("local/demos", root=root).meta.fps
+        delta = {FORCE_KEY: [i / fps for i in range(e)], ACTION_KEY: [i / fps for i in range(e, e + m)]}
+        theirs = LeRobotDataset("local/demos", root=root, delta_timestamps=delta)
+        ours = LeRobotDataset("local/demos", root=root)  # no delta indices: what lerobot-train now loads
+        windows = EpisodeWindows.read(ours.meta, config)
+        starts = [int(i) for i in ours.meta.episodes["dataset_from_index"]]
+        batch = torch.utils.data.default_collate([ours[i] for i in starts])
+        assert batch[FORCE_KEY].shape == (len(starts), config.force_channels)
+        got = windows(batch)
+        for k, start in enumerate(starts):
+            want = theirs[start]
+            assert not want[f"{FORCE_KEY}_is_pad"].any() and not want[f"{ACTION_KEY}_is_pad"].any()
+            assert torch.equal(got[FORCE_KEY][k], want[FORCE_KEY])
+            assert torch.equal(got[ACTION_KEY][k], want[ACTION_KEY])
+        assert windows(got) is got  # windows in already: unchanged
+        late = {**batch, "index": batch["index"] + 2}  # start frames whose wipes run past their episodes
+        with pytest.raises(HapticLfdError, match="do not lie in one episode"):
+            windows(late)
+
+
+@pytest.mark.slow
 def test_lerobot_train_trains_on_a_lerobot_record_recording(step2_inputs, lerobot_demo):
     from lerobot.datasets import LeRobotDataset
 

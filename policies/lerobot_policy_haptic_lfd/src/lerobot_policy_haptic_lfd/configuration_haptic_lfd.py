@@ -232,16 +232,20 @@ class HapticLfdConfig(PreTrainedConfig):
         return self.hidden_dim if self.motion_hidden_layer else self.latent_dim
 
     # The policy maps a whole exploration to a whole motion. hapticlog.train trains it on
-    # episode-level arrays; lerobot-train's per-frame sampler gets the same sample from each
-    # episode's first frame: the observations of frames 0..399 (the exploration wrench), the
-    # actions of frames 400..2399 (the wipe), and no later start frame (drop_n_last_frames).
+    # episode-level arrays; lerobot-train's per-frame sampler draws each episode's first frame only
+    # (drop_n_last_frames), and that frame is all a sample asks LeRobot's loader for: no delta
+    # indices. The sample's exploration wrench (the observations of frames 0..399) and wipe (the
+    # actions of frames 400..2399) are read from the episode's frames, loaded once for the whole
+    # dataset, when the pre-processor takes the batch (lerobot_train_haptic_lfd.EpisodeWindows).
+    # LeRobot's loader asked for the same 2400 frames per sample takes ~0.2 s a sample
+    # (docs/lerobot.md).
     @property
-    def observation_delta_indices(self) -> list[int]:
-        return list(range(self.exploration_frames))
+    def observation_delta_indices(self) -> None:
+        return None
 
     @property
-    def action_delta_indices(self) -> list[int]:
-        return list(range(self.exploration_frames, self.exploration_frames + self.motion_frames))
+    def action_delta_indices(self) -> None:
+        return None
 
     @property
     def drop_n_last_frames(self) -> int:

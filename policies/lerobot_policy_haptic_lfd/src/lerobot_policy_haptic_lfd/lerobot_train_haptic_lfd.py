@@ -3,21 +3,28 @@
     lerobot-train --policy.type=haptic_lfd --policy.pretrained_encoder=ENC \\
         --dataset.repo_id=local/demos --dataset.root=DEMOS --batch_size=N --steps=E
 
-What hapticlog.train's `train_lfd` does, through LeRobot's pieces: the config's delta indices
-give each sample the exploration wrench (frames 0..399) and the wipe (actions of frames 400..2399),
-drawn only from each episode's first frame (drop_n_last_frames); `prepare_for_lerobot_train` copies
-the pre-trained encoder into the new policy and freezes it (get_optim_params leaves it out); the
-pre-processor scales the wrench with the encoder's own statistics (`encoder_stats`), the motion
-with the dataset's. Step 1 and the no-pre-training baseline stay with `hapticlog train`.
+What hapticlog.train's `train_lfd` does, through LeRobot's pieces: LeRobot's sampler draws each
+sample from an episode's first frame only (drop_n_last_frames) and its loader hands over that one
+frame (the config asks for no delta indices); the pre-processor then takes each sample's
+exploration wrench (the observations of frames 0..399) and wipe (the actions of frames 400..2399)
+from the episode's frames, read once for the whole dataset (`EpisodeWindows`): the same 2400 frames
+LeRobot's loader returns for those delta indices, in one indexed read per batch instead of ~0.2 s
+of LeRobot's per-frame queries per sample. `prepare_for_lerobot_train` copies the pre-trained
+encoder into the new policy and freezes it (get_optim_params leaves it out); the pre-processor
+scales the wrench with the encoder's own statistics (`encoder_stats`), the motion with the
+dataset's. Step 1 and the no-pre-training baseline stay with `hapticlog train`.
 """
 
 from __future__ import annotations
 
 import functools
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from .checkpoint_haptic_lfd import load_checkpoint
-from .configuration_haptic_lfd import HapticLfdError
+from .configuration_haptic_lfd import ACTION_KEY, FORCE_KEY, HapticLfdError
 
 # set in observation.sponge's info by hapticlog's lerobot-record plugins (hapticlog.dataset.lerobot_recorded)
 _RECORDED_KIND_KEY = "hapticlog_lerobot_record_kind"
@@ -54,6 +61,61 @@ def encoder_stats(path: str) -> dict:
     _, pre = _encoder(str(Path(path)))
     step = next(s for s in pre.steps if hasattr(s, "force_min"))
     return {"min": step.force_min.clone(), "max": step.force_max.clone()}
+
+
+class EpisodeWindows:
+    """Every frame's wrench and action of a LeRobot dataset, read once, and the batch-to-windows map
+    lerobot-train's pre-processor applies first (make_haptic_lfd_pre_post_processors): a batch of
+    single frames (what LeRobot's loader returns without delta indices) gets, per sample, the
+    observations of frames i..i+399 and the actions of frames i+400..i+2399, i the sample's
+    absolute frame `index`: what the loader returns for observation_delta_indices 0..399 and
+    action_delta_indices 400..2399 from a start frame at least 2400 frames before its episode's end
+    (tests/test_lerobot_cli.py compares the two)."""
+
+    def __init__(self, force: np.ndarray, action: np.ndarray, episode: np.ndarray, config) -> None:
+        self.force, self.action, self.episode = force, action, episode  # indexed by absolute frame index
+        self.exploration_frames, self.motion_frames = config.exploration_frames, config.motion_frames
+
+    @classmethod
+    def read(cls, ds_meta, config) -> EpisodeWindows:
+        """The wrench, action and episode of each frame of the dataset at ds_meta.root, from its data
+        files (only those three columns and `index`)."""
+        import pyarrow.parquet as pq
+
+        n = int(ds_meta.total_frames)
+        force = np.full((n, config.force_channels), np.nan, dtype=np.float32)
+        action = np.full((n, config.motion_channels), np.nan, dtype=np.float32)
+        episode = np.full(n, -1, dtype=np.int64)
+        files = sorted({ds_meta.get_data_file_path(e) for e in range(int(ds_meta.total_episodes))})
+        for rel in files:
+            table = pq.read_table(Path(ds_meta.root) / rel, columns=["index", "episode_index", FORCE_KEY, ACTION_KEY])
+            index = table.column("index").to_numpy()
+            episode[index] = table.column("episode_index").to_numpy()
+            for out, key in ((force, FORCE_KEY), (action, ACTION_KEY)):
+                values = table.column(key).combine_chunks().flatten().to_numpy(zero_copy_only=False)
+                out[index] = values.reshape(len(index), out.shape[1])
+        return cls(force, action, episode, config)
+
+    def __call__(self, batch: dict[str, Any]) -> dict[str, Any]:
+        """`batch` with each sample's exploration (B, 400, C) and wipe (B, 2000, 3) in place of its
+        single frame; a batch that already holds windows (ndim 3) or has no `index` is returned as is."""
+        import torch
+
+        force, index = batch.get(FORCE_KEY), batch.get("index")
+        if index is None or not isinstance(force, torch.Tensor) or force.ndim != 2:
+            return batch
+        start = np.asarray(index, dtype=np.int64).reshape(-1)
+        e, m = self.exploration_frames, self.motion_frames
+        last = start + e + m - 1
+        bad = (start < 0) | (last >= len(self.episode))
+        bad[~bad] = self.episode[start[~bad]] != self.episode[last[~bad]]
+        if bad.any():  # never from LeRobot's sampler with drop_n_last_frames: a wrong index column
+            b = int(np.flatnonzero(bad)[0])
+            raise HapticLfdError(f"frame {int(start[b])}: the {e + m} frames from it do not lie in one episode")
+        out = dict(batch)
+        out[FORCE_KEY] = torch.from_numpy(self.force[start[:, None] + np.arange(e)])
+        out[ACTION_KEY] = torch.from_numpy(self.action[start[:, None] + np.arange(e, e + m)])
+        return out
 
 
 def prepare_for_lerobot_train(policy, ds_meta) -> None:
@@ -100,3 +162,5 @@ def prepare_for_lerobot_train(policy, ds_meta) -> None:
             getattr(policy, layer).load_state_dict(getattr(encoder, layer).state_dict())
             getattr(policy, layer).requires_grad_(False)
     c.stage = "lfd"
+    # read by make_haptic_lfd_pre_post_processors (not a config field: never saved)
+    c.episode_windows = EpisodeWindows.read(ds_meta, c)

@@ -29,7 +29,11 @@ from lerobot.processor import (
     RenameObservationsProcessorStep,
     TransitionKey,
 )
-from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
+from lerobot.processor.converters import (
+    batch_to_transition,
+    policy_action_to_transition,
+    transition_to_policy_action,
+)
 from lerobot.utils.constants import POLICY_POSTPROCESSOR_DEFAULT_NAME, POLICY_PREPROCESSOR_DEFAULT_NAME
 
 from .configuration_haptic_lfd import ACTION_KEY, FORCE_KEY, HapticLfdConfig, HapticLfdError
@@ -366,11 +370,16 @@ def make_haptic_lfd_pre_post_processors(
     """Pipelines for `haptic_lfd`. `dataset_stats` holds per-channel "min"/"max" for
     `observation.force` (of the filtered wrench) and `action` (see compute_stats). Given with a
     config naming a `pretrained_encoder` (lerobot-train's step 2), the wrench statistics are the
-    encoder's own, whatever the dataset's say: the frozen encoder only knows its own scaling."""
+    encoder's own, whatever the dataset's say: the frozen encoder only knows its own scaling. For a
+    config prepared for lerobot-train (prepare_for_lerobot_train sets its `episode_windows`), the
+    pre-processor first replaces each sample's single frame with its exploration and wipe
+    (lerobot_train_haptic_lfd.EpisodeWindows); that is its batch converter, not a step, so the
+    saved pipeline is the same as any other checkpoint's."""
     if dataset_stats is not None and config.pretrained_encoder:
         from .lerobot_train_haptic_lfd import encoder_stats
 
         dataset_stats = {**dataset_stats, FORCE_KEY: encoder_stats(config.pretrained_encoder)}
+    windows = getattr(config, "episode_windows", None) if dataset_stats is not None else None
     filt = HapticExplorationFilterStep(
         exploration_frames=config.exploration_frames,
         force_channels=config.force_channels,
@@ -396,6 +405,7 @@ def make_haptic_lfd_pre_post_processors(
             RenameObservationsProcessorStep(rename_map={}),
         ],
         name=POLICY_PREPROCESSOR_DEFAULT_NAME,
+        to_transition=batch_to_transition if windows is None else lambda batch: batch_to_transition(windows(batch)),
     )
     post = PolicyProcessorPipeline[PolicyAction, PolicyAction](
         steps=[HapticMotionUnscaleStep(**common), DeviceProcessorStep(device="cpu")],
