@@ -2,7 +2,7 @@
 `hapticlog train lfd`, on the same demonstrations and the same pre-trained encoder, as a user types
 both (subprocesses), and their ratio (docs/lerobot.md, "lerobot-train (step 2)").
 
-    .venv/bin/python scripts/bench_lerobot_train.py [--steps 10000] [--work DIR] [--num-workers 0]
+    .venv/bin/python scripts/bench_lerobot_train.py [--steps 10000] [--work DIR] [--num-workers N]
 
 The data are what tests/test_lerobot_cli.py trains on: 40 explorations (encoder: 30 epochs of
 `hapticlog.train.api.pretrain`) and demonstrations on 5 sponges recorded by `hapticlog record demo`
@@ -60,7 +60,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=10000)
     ap.add_argument("--work", type=Path, default=None, help="folder for the data (kept); default: a temporary one")
-    ap.add_argument("--num-workers", type=int, default=0, help="lerobot-train --num_workers")
+    ap.add_argument(
+        "--num-workers", type=int, default=None, help="lerobot-train --num_workers (default: LeRobot's own, 4)"
+    )
     ap.add_argument("--prepare-only", action="store_true")
     args = ap.parse_args()
 
@@ -83,10 +85,10 @@ def main() -> None:
             "--batch_size=4",
             f"--steps={args.steps}",
             f"--save_freq={args.steps}",
-            f"--num_workers={args.num_workers}",
             "--wandb.enable=false",
             f"--log_freq={max(1, args.steps // 10)}",
             f"--output_dir={out / 'lerobot_out'}",
+            *([] if args.num_workers is None else [f"--num_workers={args.num_workers}"]),
         ]
         hapticlog = [
             str(BIN / "hapticlog"),
@@ -107,7 +109,8 @@ def main() -> None:
         t_lr = run(lerobot, out)
         print(f"steps: {args.steps} (batch 4 = the 4 training demonstrations, full batch)")
         print(f"hapticlog train lfd:                       {t_hl:8.1f} s")
-        print(f"lerobot-train --policy.type=haptic_lfd:    {t_lr:8.1f} s  (--num_workers={args.num_workers})")
+        workers = "4, the default" if args.num_workers is None else args.num_workers
+        print(f"lerobot-train --policy.type=haptic_lfd:    {t_lr:8.1f} s  (--num_workers={workers})")
         print(f"ratio lerobot-train / hapticlog train lfd: {t_lr / t_hl:8.2f}")
 
 
