@@ -56,6 +56,8 @@ def stock_dataset(tmp_path_factory):
 def test_lerobot_reads_our_dataset_with_identical_values(tmp_path, stock_dataset):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    from hapticlog.dataset.labels import SPONGE_KEY
+
     eps = _episodes(3)
     write_dataset(tmp_path / "ours", "exploration", eps, [random_sponge(0, i) for i in range(3)])
     ours = LeRobotDataset("hapticlog/ours", root=tmp_path / "ours")
@@ -68,7 +70,7 @@ def test_lerobot_reads_our_dataset_with_identical_values(tmp_path, stock_dataset
             "observation.force",
             "observation.state",
             "action",
-            "observation.sponge",
+            SPONGE_KEY,
             "timestamp",
             "frame_index",
             "episode_index",

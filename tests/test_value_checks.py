@@ -68,7 +68,7 @@ def _timestamp_99(root: Path) -> None:
 
 
 def _sponge_changes(root: Path) -> None:
-    _rewrite(_data_file(root), _set_cell("observation.sponge", 300, [500.0, 1.0, 1.0]))
+    _rewrite(_data_file(root), _set_cell("label.sponge", 300, [500.0, 1.0, 1.0]))
 
 
 def _fz_1e30(root: Path) -> None:
@@ -115,7 +115,7 @@ DAMAGE = {
     "timestamp of 99 s": (_timestamp_99, ["timestamp 99 s", "episode 0 frame 250"]),
     "sponge changes mid-episode": (
         _sponge_changes,
-        ["observation.sponge", "episode 0 frame 300", "one sponge per episode"],
+        ["label.sponge", "episode 0 frame 300", "one sponge per episode"],
     ),
     "fz = 1e30 N": (_fz_1e30, ["observation.force", "1e+30 N", "episode 0 frame 120"]),
     "positions in millimetres": (_millimetres, ["observation.state", "millimetres"]),

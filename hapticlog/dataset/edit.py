@@ -119,13 +119,14 @@ def select(root: Path, out: Path, episodes: str | None, sponges: list[Sponge] | 
 def summary(root: Path) -> list[str]:
     """What `hapticlog dataset info` prints: kind, episodes, frames, sponges, size, labels."""
     from hapticlog.dataset.files import HAPTICLOG_META, SPONGES_META
-    from hapticlog.dataset.labels import SPONGE_KEY
+    from hapticlog.dataset.labels import sponge_key
 
     ds = HapticDataset.open(root)
     lengths = ds.episode_lengths()
     size = sum(p.stat().st_size for p in Path(root).rglob("*") if p.is_file())
     counts = Counter(s.name or "custom" for s in ds.sponges)
-    labels = "observation.sponge (in the data)" if SPONGE_KEY in ds.info["features"] else SPONGES_META
+    label = sponge_key(ds.info["features"])
+    labels = f"{label} (in the data)" if label is not None else SPONGES_META
     missing = [name for name in (HAPTICLOG_META, SPONGES_META) if not (Path(root) / name).exists()]
     lines = [
         f"{root}: {a_dataset(ds.kind)}, robot {ds.info.get('robot_type')}",

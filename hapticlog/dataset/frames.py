@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hapticlog.dataset.labels import SPONGE_KEY, sponge_values
+from hapticlog.dataset.labels import SPONGE_KEYS, sponge_values
 from hapticlog.dataset.lerobot_format import episode_stats_fast, flatten_dict
 from hapticlog.episode import ACTION_KEY, FORCE_KEY, FPS, PHASES, STATE_KEY, Episode
 from hapticlog.sponges import Sponge
@@ -43,8 +43,9 @@ def frames_and_rows(
             "episode_index": np.full(n, ep_index, dtype=np.int64),
             "index": np.arange(frame, frame + n, dtype=np.int64),
             "task_index": phase_to_task[ep.phase],
-            SPONGE_KEY: sponge_values(sponge, n),  # a column only where the dataset has the feature
         }
+        # under the dataset's one label key (an append to an older dataset keeps observation.sponge)
+        buffer |= dict.fromkeys(SPONGE_KEYS, sponge_values(sponge, n))
         buffer = {key: buffer[key] for key in columns}
         for key in columns:
             columns[key].append(buffer[key])

@@ -5,15 +5,25 @@ LeRobot's `delete_episodes`, `split_dataset`, `merge_datasets` and `aggregate_da
 metadata; they drop every other file in `meta/`, hapticlog's `meta/sponges.jsonl` and
 `meta/hapticlog.json` included. So every dataset hapticlog writes also carries:
 
-* `observation.sponge` (3,) float32 (stiffness, lateral friction, spinning friction), constant
-  over each episode: the episode's sponge, moved with its frames by every tool (the same feature
-  lerobot-record writes from hapticlog's arms, hapticlog.dataset.lerobot_recorded). LeRobot's
-  per-episode statistics of it (meta/episodes, min == max) give each episode's label by its own
+* `label.sponge` (3,) float32 (stiffness, lateral friction, spinning friction), constant over
+  each episode: the episode's sponge, moved with its frames by every tool. LeRobot's per-episode
+  statistics of it (meta/episodes, min == max) give each episode's label by its own
   `episode_index`, without reading the frames.
 * the dataset kind in that feature's `info` (`{"hapticlog_kind": "demo"}`): info.json's features
   are copied verbatim by every tool, and `aggregate_datasets` refuses to merge datasets whose
   features differ, so an exploration and a demo dataset can never be merged into one.
 
+Why `label.sponge` and not `observation.sponge`: LeRobot builds a policy's inputs from every
+feature whose key starts with `observation` (lerobot.utils.feature_utils.dataset_to_policy_features,
+as lerobot-train does) and skips a key that starts with neither `observation` nor `action`, so a
+policy trained on an `observation.sponge` dataset is handed the answer. `label.` names what the
+feature is, keeps LeRobot's dotted naming, and leaves room for other labels.
+
+`observation.sponge` (OLD_SPONGE_KEY) is still read, and kept: datasets written before the rename
+carry it, and an append keeps a dataset's one schema, so hapticlog's writer appends it to such a
+dataset. lerobot-record through hapticlog's plugins writes it too: LeRobot's recorder builds
+each frame from the features that start with `observation` or `action` only
+(build_dataset_frame), so it cannot write a `label.` feature without patching more of LeRobot.
 `meta/sponges.jsonl` stays as the record of each episode's extras (the demonstrator's seed, a
 replay's metrics, a bag's provenance) and of exact float64 values; when present, every line is
 checked against its episode's label in the data and a disagreement is refused (a stale file
@@ -31,13 +41,20 @@ from hapticlog.dataset.files import RESTORE, SPONGES_META, one_line
 from hapticlog.errors import HapticlogError
 from hapticlog.sponges import GRID, SPONGE_NAMES, Sponge
 
-SPONGE_KEY = "observation.sponge"
+SPONGE_KEY = "label.sponge"  # what hapticlog's writer gives a new dataset
+OLD_SPONGE_KEY = "observation.sponge"  # older datasets and lerobot-record's recordings: a policy input
+SPONGE_KEYS = (SPONGE_KEY, OLD_SPONGE_KEY)
 KIND_INFO_KEY = "hapticlog_kind"
 DROP_SPONGES = f"delete {SPONGES_META} to use the labels in the data"
 
 
+def sponge_key(features: dict | None) -> str | None:
+    """The key of the sponge label among a dataset's `features` (SPONGE_KEYS), or None."""
+    return next((key for key in SPONGE_KEYS if key in (features or {})), None)
+
+
 def sponge_feature(kind: str | None) -> dict:
-    """The `observation.sponge` feature spec of a new dataset of `kind`."""
+    """The sponge label's feature spec (under SPONGE_KEY in a new dataset) of `kind`."""
     spec: dict = {"dtype": "float32", "shape": (3,), "names": list(SPONGE_NAMES)}
     if kind is not None:
         spec["info"] = {KIND_INFO_KEY: kind}
@@ -45,15 +62,16 @@ def sponge_feature(kind: str | None) -> dict:
 
 
 def feature_kind(info: dict) -> str | None:
-    """The kind recorded in info.json's `observation.sponge` feature, or None."""
-    spec = (info.get("features") or {}).get(SPONGE_KEY)
+    """The kind recorded in info.json's sponge label feature, or None."""
+    features = info.get("features") or {}
+    spec = features.get(sponge_key(features) or SPONGE_KEY)
     extra = spec.get("info") if isinstance(spec, dict) else None
     kind = extra.get(KIND_INFO_KEY) if isinstance(extra, dict) else None
     return kind if isinstance(kind, str) else None
 
 
 def sponge_values(sponge: Sponge, frames: int) -> np.ndarray:
-    """The (frames, 3) float32 `observation.sponge` column of one episode."""
+    """The (frames, 3) float32 sponge label column of one episode."""
     return np.tile(np.asarray(sponge.values, dtype=np.float32), (frames, 1))
 
 
@@ -65,14 +83,14 @@ def _grid_sponge(values: np.ndarray) -> Sponge | None:
     return None
 
 
-def data_sponges(root: Path, total: int) -> list[Sponge]:
-    """The sponges of episodes 0..total-1 from `observation.sponge`, found by each row's own
+def data_sponges(root: Path, total: int, key: str = SPONGE_KEY) -> list[Sponge]:
+    """The sponges of episodes 0..total-1 from the label feature `key`, found by each row's own
     episode_index in LeRobot's per-episode statistics (min and max must agree: one sponge per
     episode). A grid sponge comes back with its name and exact values, any other with its float32
     values."""
     import pyarrow.parquet as pq
 
-    lo_col, hi_col = f"stats/{SPONGE_KEY}/min", f"stats/{SPONGE_KEY}/max"
+    lo_col, hi_col = f"stats/{key}/min", f"stats/{key}/max"
     by_episode: dict[int, tuple] = {}
     for path in sorted((root / "meta/episodes").glob("chunk-*/file-*.parquet")):
         try:
@@ -80,17 +98,17 @@ def data_sponges(root: Path, total: int) -> list[Sponge]:
                 path, columns=["episode_index", lo_col, hi_col], page_checksum_verification=True
             ).to_pylist()
         except Exception as err:  # pyarrow raises several types for a missing column or damaged file
-            raise HapticlogError(f"{path}: no {SPONGE_KEY} statistics ({one_line(err)}); {RESTORE}") from None
+            raise HapticlogError(f"{path}: no {key} statistics ({one_line(err)}); {RESTORE}") from None
         for row in rows:
             by_episode[row["episode_index"]] = (np.asarray(row[lo_col], float), np.asarray(row[hi_col], float))
     sponges = []
     for i in range(total):
         if i not in by_episode:
-            raise HapticlogError(f"{root}: meta/episodes has no {SPONGE_KEY} statistics for episode {i}; {RESTORE}")
+            raise HapticlogError(f"{root}: meta/episodes has no {key} statistics for episode {i}; {RESTORE}")
         lo, hi = by_episode[i]
         if lo.shape != (3,) or not np.array_equal(lo, hi):
             raise HapticlogError(
-                f"{root}: episode {i}'s {SPONGE_KEY} changes within the episode ({lo.tolist()} .. {hi.tolist()}); "
+                f"{root}: episode {i}'s {key} changes within the episode ({lo.tolist()} .. {hi.tolist()}); "
                 "record one sponge per episode"
             )
         sponge = _grid_sponge(lo)
@@ -99,7 +117,7 @@ def data_sponges(root: Path, total: int) -> list[Sponge]:
                 stiffness, lateral, spinning = map(float, lo)
                 sponge = Sponge(stiffness, lateral, spinning)
             except ValueError as err:
-                raise HapticlogError(f"{root}: episode {i}'s {SPONGE_KEY}: {err}") from None
+                raise HapticlogError(f"{root}: episode {i}'s {key}: {err}") from None
         sponges.append(sponge)
     return sponges
 
@@ -136,13 +154,14 @@ def _jsonl_records(root: Path, total: int) -> list[tuple[dict, Sponge]]:
 def read_sponges(root: Path, info: dict) -> tuple[list[dict], list[Sponge]]:
     """(records, sponges) of the committed episodes, each label checked against its episode.
 
-    With `observation.sponge` in the data, that is the label; a meta/sponges.jsonl line must name
+    With a sponge label feature (SPONGE_KEYS) in the data, that is the label; a meta/sponges.jsonl line must name
     the same episode and the same sponge (to float32 precision), else one line refuses it.
     Without it (datasets written before labels travelled), meta/sponges.jsonl is the label."""
     total = info["total_episodes"]
-    in_data = SPONGE_KEY in (info.get("features") or {})
-    if in_data:
-        sponges = data_sponges(root, total)
+    key = sponge_key(info.get("features"))
+    in_data = key is not None
+    if key is not None:
+        sponges = data_sponges(root, total, key)
         if not (root / SPONGES_META).exists():
             return [{"episode_index": i, **s.to_json()} for i, s in enumerate(sponges)], sponges
     records = _jsonl_records(root, total)
@@ -151,7 +170,7 @@ def read_sponges(root: Path, info: dict) -> tuple[list[dict], list[Sponge]]:
             if not np.array_equal(np.asarray(listed.values, np.float32), np.asarray(carried.values, np.float32)):
                 raise HapticlogError(
                     f"{root / SPONGES_META} line {i + 1} labels episode {i} {_label(listed)}, but the episode's "
-                    f"{SPONGE_KEY} is {_label(carried)}: the file does not belong to these episodes (a dataset "
+                    f"{key} is {_label(carried)}: the file does not belong to these episodes (a dataset "
                     f"edited by another tool?); {DROP_SPONGES}"
                 )
     return [r for r, _ in records], [s for _, s in records]

@@ -7,7 +7,7 @@ write is hapticlog's own metadata, so the reader (hapticlog.dataset) takes it fr
 instead, with nothing converted or added to the folder:
 
 * meta/hapticlog.json absent: a dataset whose info.json names robot_type pybullet_iiwa or lab_iiwa
-  and has `observation.sponge` is a recording of one of hapticlog's operators; its kind is the one
+  and has a sponge label (`observation.sponge`) is a recording of one of hapticlog's operators; its kind is the one
   the teleoperator plugin marked in that feature's `info` at record time (`demo` for
   hapticlog_demonstrator, `replay` for hapticlog_policy; `demo` for recordings made before the
   mark) -- `lerobot_recorded_meta`. The mark is hapticlog's one kind mark, `hapticlog_kind`, the
@@ -21,7 +21,9 @@ instead, with nothing converted or added to the folder:
   (`mixed_alignment`): its episodes are in two frame alignments and reading them as one would
   shift one of the two by a frame;
 * meta/sponges.jsonl absent: each episode's sponge is its `observation.sponge`, as for every
-  hapticlog dataset (hapticlog.dataset.labels);
+  hapticlog dataset its label feature (hapticlog.dataset.labels; hapticlog's own writer's key is
+  `label.sponge`, which no policy takes as input: lerobot-record builds its frames from
+  `observation.*` and `action*` features only, so its recordings keep the older key);
 * the frames are read in hapticlog's alignment (`align_frames`): LeRobot stores each frame's
   observation read BEFORE its action, hapticlog the one measured AFTER it, so LeRobot's
   observation k+1 is hapticlog's observation k. The reader pairs them that way (an episode of N
@@ -38,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from hapticlog.dataset.files import HAPTICLOG_META
-from hapticlog.dataset.labels import SPONGE_KEY, feature_kind
+from hapticlog.dataset.labels import OLD_SPONGE_KEY, feature_kind, sponge_key
 from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, protocol_phases
 from hapticlog.errors import HapticlogError
 
@@ -63,7 +65,7 @@ LEROBOT_RECORD_LENGTHS = (DEMO_FRAMES + 1, DEMO_FRAMES + 1 - EXPLORATION_FRAMES)
 
 
 def _old_marked(info: dict) -> str | None:
-    extra = ((info.get("features") or {}).get(SPONGE_KEY) or {}).get("info")
+    extra = ((info.get("features") or {}).get(OLD_SPONGE_KEY) or {}).get("info")
     kind = extra.get(OLD_RECORDED_KIND_KEY) if isinstance(extra, dict) else None
     return kind if kind in ("demo", "replay") else None
 
@@ -90,7 +92,7 @@ def recorded_by_lerobot_record(root: Path) -> list[bool]:
 
 def _candidate(info: dict) -> bool:
     features = info.get("features") or {}
-    return info.get("robot_type") in ROBOT_TYPES and SPONGE_KEY in features
+    return info.get("robot_type") in ROBOT_TYPES and sponge_key(features) is not None
 
 
 def mixed_alignment(root: str | Path) -> str | None:

@@ -9,7 +9,7 @@ from typing import cast
 import numpy as np
 
 from hapticlog.dataset.files import FORMAT_VERSION, HAPTICLOG_META, KINDS, RESTORE, a_dataset, one_line, read_json
-from hapticlog.dataset.labels import SPONGE_KEY, feature_kind, read_sponges
+from hapticlog.dataset.labels import SPONGE_KEYS, feature_kind, read_sponges, sponge_key
 from hapticlog.dataset.lerobot_format import DEFAULT_FEATURES
 from hapticlog.dataset.lerobot_recorded import (
     align_frames,
@@ -42,7 +42,8 @@ def read_hapticlog_meta(root: str | Path) -> dict:
     if not (root / "meta/info.json").exists():
         raise HapticlogError(f"{root} is not a LeRobot dataset (no meta/info.json)")
     path = root / HAPTICLOG_META
-    carried = feature_kind(read_json(root / "meta/info.json"))  # the kind LeRobot's tools keep (dataset.labels)
+    features = read_json(root / "meta/info.json").get("features")
+    carried = feature_kind({"features": features})  # the kind LeRobot's tools keep (dataset.labels)
     if not path.exists() and (mixed := mixed_alignment(root)) is not None:
         raise HapticlogError(mixed)  # LeRobot's merge of a lerobot-record recording and a hapticlog dataset
     if not path.exists() and (recorded := lerobot_recorded_meta(root)) is not None:
@@ -60,7 +61,7 @@ def read_hapticlog_meta(root: str | Path) -> dict:
     if carried is not None and carried != meta["kind"]:
         raise HapticlogError(
             f"{path} says {a_dataset(meta['kind'])}, but the frames are {a_dataset(carried)} (meta/info.json, "
-            f"{SPONGE_KEY}): the file does not belong to this dataset; delete it to use the kind in the data"
+            f"{sponge_key(features)}): the file does not belong to this dataset; delete it to use the kind in the data"
         )
     return meta
 
@@ -144,21 +145,22 @@ class HapticDataset:
         columns = {key: pa.list_(pa.float32(), FEATURES[key]["shape"][0]) for key in _FLOAT_KEYS}
         columns |= dict.fromkeys(("episode_index", "frame_index", "index", "task_index"), pa.int64())
         columns["timestamp"] = pa.float32()
-        if SPONGE_KEY in info["features"]:
-            columns[SPONGE_KEY] = pa.list_(pa.float32(), 3)
+        label = sponge_key(info["features"])  # label.sponge, or observation.sponge in older datasets
+        if label is not None:
+            columns[label] = pa.list_(pa.float32(), 3)
         commit = read_commit(root, info, columns, lists_ok=True)
         task_names = read_task_names(root)  # a lerobot-record recording's are the user's task text
         parts = [_read_frames(path, rows, list(columns), len(task_names)) for path, rows in commit.data_files.items()]
         cols = {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}
         records, sponges = read_sponges(root, info)
         if in_lerobot_alignment(root):  # recorded by lerobot-record: phases by frame number
-            cols = align_frames(cols, (FORCE_KEY, STATE_KEY, SPONGE_KEY))
+            cols = align_frames(cols, (FORCE_KEY, STATE_KEY, *SPONGE_KEYS))
         else:  # hapticlog's own: each frame's task is its phase
             phase_of_task = np.array([PHASES.index(name) for name in task_names], dtype=np.int64)
             cols["phase"] = phase_of_task[cols["task_index"]]
             _check_phases(root, cols)
-        if SPONGE_KEY in cols:
-            _check_sponge_column(root, cols, sponges)
+        if label is not None:
+            _check_sponge_column(root, cols, sponges, label)
         return cls(root, hl_meta, info, cols, sponges, records)
 
     def _check_index(self, index: int) -> None:
@@ -227,15 +229,15 @@ def _check_phases(root: Path, cols: dict[str, np.ndarray]) -> None:
         )
 
 
-def _check_sponge_column(root: Path, cols: dict[str, np.ndarray], sponges: list[Sponge]) -> None:
-    """Every frame's `observation.sponge` is its episode's label (one sponge per episode)."""
+def _check_sponge_column(root: Path, cols: dict[str, np.ndarray], sponges: list[Sponge], key: str) -> None:
+    """Every frame's sponge label (column `key`) is its episode's label (one sponge per episode)."""
     labels = np.asarray([s.values for s in sponges], dtype=np.float32)[cols["episode_index"]]
-    wrong = np.flatnonzero((cols[SPONGE_KEY] != labels).any(axis=1))
+    wrong = np.flatnonzero((cols[key] != labels).any(axis=1))
     if len(wrong):
         j = wrong[0]
         raise HapticlogError(
-            f"{root}: {SPONGE_KEY} at episode {cols['episode_index'][j]} frame {cols['frame_index'][j]} is "
-            f"{cols[SPONGE_KEY][j].tolist()}, not the episode's sponge {labels[j].tolist()} (one sponge per "
+            f"{root}: {key} at episode {cols['episode_index'][j]} frame {cols['frame_index'][j]} is "
+            f"{cols[key][j].tolist()}, not the episode's sponge {labels[j].tolist()} (one sponge per "
             f"episode); {RESTORE}"
         )
 
@@ -254,7 +256,7 @@ def _read_frames(path: Path, rows: list[dict], columns: list[str], num_tasks: in
     cols = {}
     for key in ("episode_index", "frame_index", "index", "task_index", "timestamp"):
         cols[key] = table.column(key).to_numpy()
-    for key in [k for k in (*_FLOAT_KEYS, SPONGE_KEY) if k in columns]:
+    for key in [k for k in (*_FLOAT_KEYS, *SPONGE_KEYS) if k in columns]:
         width = cast(int, FEATURES[key]["shape"][0]) if key in FEATURES else 3
         column = table.column(key).combine_chunks()
         if pa.types.is_fixed_size_list(column.type):

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from hapticlog.dataset.files import RESTORE, one_line, read_json
-from hapticlog.dataset.labels import SPONGE_KEY, read_sponges, sponge_feature
+from hapticlog.dataset.labels import read_sponges, sponge_feature, sponge_key
 from hapticlog.dataset.lerobot_format import (
     CODEBASE_VERSION,
     DEFAULT_DATA_PATH,
@@ -149,8 +149,10 @@ def check_info(root: Path, info: dict, features: Mapping[str, dict], exact: bool
     got_features = info.get("features")
     if not isinstance(got_features, dict):
         raise HapticlogError(f"{path} is damaged: no features; {RESTORE}")
-    # the label feature is optional: datasets written before labels travelled do not have it
-    optional = {SPONGE_KEY: sponge_feature(None)} if SPONGE_KEY in got_features else {}
+    # the label feature is optional: datasets written before labels travelled do not have it; older
+    # ones carry it as observation.sponge (dataset.labels.SPONGE_KEYS), and an append keeps that key
+    label = sponge_key(got_features)
+    optional = {label: sponge_feature(None)} if label is not None else {}
     for key, spec in {**features, **optional}.items():
         got = got_features.get(key)
         if not isinstance(got, dict):

@@ -7,8 +7,9 @@ LeRobot's schema, stats and metadata helpers, each tested equal to LeRobot's, so
     DIR/meta/info.json                       LeRobot info; its episode count is the commit point
     DIR/meta/stats.json, meta/tasks.parquet  LeRobot stats and tasks (`press`, `lateral`, `wipe`)
     DIR/meta/episodes/chunk-*/file-*.parquet LeRobot per-episode metadata and stats
-    DIR/data/chunk-*/file-*.parquet          frames, with each episode's sponge as `observation.sponge`
-                                             (the labels, never inputs; the kind in its feature info)
+    DIR/data/chunk-*/file-*.parquet          frames, with each episode's sponge as `label.sponge`
+                                             (the labels, never inputs; the kind in its feature info;
+                                             an append keeps an older dataset's `observation.sponge`)
     DIR/meta/sponges.jsonl                   hapticlog: one sponge per episode, exact, with extras
     DIR/meta/hapticlog.json                  hapticlog: dataset kind and how it was recorded
 

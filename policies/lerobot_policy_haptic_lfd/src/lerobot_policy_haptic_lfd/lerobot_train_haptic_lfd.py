@@ -19,9 +19,11 @@ from pathlib import Path
 from .checkpoint_haptic_lfd import load_checkpoint
 from .configuration_haptic_lfd import HapticLfdError
 
-# the dataset kind in observation.sponge's info (hapticlog.dataset.labels): written by hapticlog's
-# writer and, since both recorders write one mark, by its lerobot-record plugins; recordings made
-# before that carry _OLD_RECORDED_KIND_KEY (hapticlog.dataset.lerobot_recorded), still read
+# the dataset kind in the sponge label's info (hapticlog.dataset.labels): written by hapticlog's
+# writer (under label.sponge; observation.sponge in datasets written before, and appends to them)
+# and, since both recorders write one mark, by its lerobot-record plugins (observation.sponge);
+# recordings made before that carry _OLD_RECORDED_KIND_KEY (hapticlog.dataset.lerobot_recorded)
+_SPONGE_KEYS = ("label.sponge", "observation.sponge")
 _KIND_KEY = "hapticlog_kind"
 _OLD_RECORDED_KIND_KEY = "hapticlog_lerobot_record_kind"
 
@@ -71,7 +73,8 @@ def prepare_for_lerobot_train(policy, ds_meta) -> None:
             "`hapticlog train lfd --no-pretrain`"
         )
     need = c.exploration_frames + c.motion_frames
-    info = (ds_meta.features.get("observation.sponge") or {}).get("info") or {}
+    label = next((k for k in _SPONGE_KEYS if k in ds_meta.features), None)
+    info = (ds_meta.features.get(label) or {}).get("info") or {} if label else {}
     old_mark = info.get(_OLD_RECORDED_KIND_KEY)
     kind = old_mark or info.get(_KIND_KEY)
     if kind == "replay":
