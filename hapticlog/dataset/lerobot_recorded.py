@@ -45,6 +45,10 @@ from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, protocol_phases
 from hapticlog.errors import HapticlogError
 
 ROBOT_TYPES = ("pybullet_iiwa", "lab_iiwa")
+# the sponge label's key in lerobot-record's recordings (the plugins write it): `observation.sponge`,
+# since LeRobot's recorder fills only `observation*`/`action*` features (build_dataset_frame);
+# hapticlog's own writer uses dataset.labels.SPONGE_KEY, `label.sponge`, no policy's input
+RECORDED_SPONGE_KEY = OLD_SPONGE_KEY
 # the mark lerobot-record recordings carried in observation.sponge's info before they carried
 # hapticlog_kind (dataset.labels.KIND_INFO_KEY): read, never written
 OLD_RECORDED_KIND_KEY = "hapticlog_lerobot_record_kind"
@@ -65,7 +69,7 @@ LEROBOT_RECORD_LENGTHS = (DEMO_FRAMES + 1, DEMO_FRAMES + 1 - EXPLORATION_FRAMES)
 
 
 def _old_marked(info: dict) -> str | None:
-    extra = ((info.get("features") or {}).get(OLD_SPONGE_KEY) or {}).get("info")
+    extra = ((info.get("features") or {}).get(RECORDED_SPONGE_KEY) or {}).get("info")
     kind = extra.get(OLD_RECORDED_KIND_KEY) if isinstance(extra, dict) else None
     return kind if kind in ("demo", "replay") else None
 

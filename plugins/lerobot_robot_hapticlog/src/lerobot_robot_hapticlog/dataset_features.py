@@ -21,12 +21,12 @@ import functools
 from lerobot.datasets import pipeline_features
 from lerobot.utils.constants import OBS_STR
 
-from hapticlog.dataset.lerobot_recorded import SPONGE_KEY
+from hapticlog.dataset.lerobot_recorded import RECORDED_SPONGE_KEY
 from hapticlog.episode import FORCE_KEY, POSITION_NAMES, STATE_KEY, WRENCH_NAMES
 from hapticlog.lerobot_version import check_lerobot_version, require
 from hapticlog.sponges import SPONGE_NAMES
 
-HAPTICLOG_GROUPS = {FORCE_KEY: WRENCH_NAMES, STATE_KEY: POSITION_NAMES, SPONGE_KEY: SPONGE_NAMES}
+HAPTICLOG_GROUPS = {FORCE_KEY: WRENCH_NAMES, STATE_KEY: POSITION_NAMES, RECORDED_SPONGE_KEY: SPONGE_NAMES}
 _ARM_KEYS = frozenset(name for names in HAPTICLOG_GROUPS.values() for name in names)
 
 
