@@ -2,8 +2,9 @@
 
 A sponge is three PyBullet contact parameters on the sponge link: contact stiffness (N/m),
 lateral friction and spinning friction coefficients. The labels travel with the data (the
-`observation.sponge` feature, hapticlog.dataset.labels, and `meta/sponges.jsonl`) for evaluation
-only; no policy ever sees them.
+`label.sponge` feature, hapticlog.dataset.labels, and `meta/sponges.jsonl`) for evaluation only;
+no LeRobot policy takes `label.*` as an input (older datasets and lerobot-record recordings carry
+`observation.sponge`, which LeRobot would hand a policy as one).
 """
 
 from __future__ import annotations

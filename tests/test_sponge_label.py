@@ -15,7 +15,9 @@ import numpy as np
 import pytest
 from test_dataset_tools import SPONGES, _check_labels, _demo
 from test_lerobot_cli import lerobot
+from typer.testing import CliRunner
 
+from hapticlog.cli import app
 from hapticlog.dataset import writer as writer_module
 from hapticlog.dataset.reader import HapticDataset
 from hapticlog.dataset.writer import HapticDatasetWriter, write_dataset
@@ -88,6 +90,13 @@ def test_a_dataset_keeps_its_label_key_when_appended_to(tmp_path, key):
     assert [s.name for s in _check_labels(root, 3).sponges] == ["k1-f1", "k2-f2", "k3-f3"]
     ds = LeRobotDataset("local/ds", root=root)
     np.testing.assert_array_equal(ds[ds.num_frames - 1][key].numpy(), np.float32(GRID["k3-f3"].values))
+    # the way out of the older layout (docs/datasets.md): a copy by hapticlog's writer has label.sponge
+    result = CliRunner().invoke(
+        app, ["dataset", "select", str(root), "--out", str(tmp_path / "copy"), "--episodes", "0-2"]
+    )
+    assert result.exit_code == 0, result.output
+    assert SPONGE_KEY in _features(tmp_path / "copy") and OLD_SPONGE_KEY not in _features(tmp_path / "copy")
+    assert [s.name for s in _check_labels(tmp_path / "copy", 3).sponges] == ["k1-f1", "k2-f2", "k3-f3"]
 
 
 def test_lerobot_edit_dataset_keeps_the_label(tmp_path):
