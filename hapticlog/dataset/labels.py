@@ -154,8 +154,9 @@ def _jsonl_records(root: Path, total: int) -> list[tuple[dict, Sponge]]:
 def read_sponges(root: Path, info: dict) -> tuple[list[dict], list[Sponge]]:
     """(records, sponges) of the committed episodes, each label checked against its episode.
 
-    With a sponge label feature (SPONGE_KEYS) in the data, that is the label; a meta/sponges.jsonl line must name
-    the same episode and the same sponge (to float32 precision), else one line refuses it.
+    With a sponge label feature (SPONGE_KEYS) in the data, that is the label; a meta/sponges.jsonl
+    line must name the same episode and the same sponge (to float32 precision), else one line
+    refuses it.
     Without it (datasets written before labels travelled), meta/sponges.jsonl is the label."""
     total = info["total_episodes"]
     key = sponge_key(info.get("features"))
