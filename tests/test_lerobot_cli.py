@@ -91,8 +91,11 @@ def test_lerobot_record_writes_hapticlogs_schema_and_demonstration(lerobot_demo,
     from hapticlog.sponges import GRID
 
     ds = LeRobotDataset("local/demos", root=lerobot_demo)
-    shapes = {k: tuple(v["shape"]) for k, v in ds.meta.features.items() if k.startswith(("observation", "action"))}
-    assert shapes == {"observation.force": (6,), "observation.state": (3,), "observation.sponge": (3,), "action": (3,)}
+    shapes = {
+        k: tuple(v["shape"]) for k, v in ds.meta.features.items() if k.startswith(("observation", "action", "label"))
+    }
+    # the label as hapticlog's own writer stores it: `label.sponge`, no LeRobot policy's input
+    assert shapes == {"observation.force": (6,), "observation.state": (3,), "label.sponge": (3,), "action": (3,)}
     assert ds.meta.robot_type == "pybullet_iiwa"
 
     # hapticlog reads it as a demonstration dataset, sponge label included, with nothing added

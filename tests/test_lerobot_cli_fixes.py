@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import shutil
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -212,7 +211,7 @@ def test_lerobot_record_with_the_policy_operator_marks_a_replay_dataset(tmp_path
                 use_videos=False,
             )
         )
-        assert features["observation.sponge"]["info"] == {KIND_INFO_KEY: "replay"}
+        assert features["label.sponge"]["info"] == {KIND_INFO_KEY: "replay"}
         with pytest.raises(HapticlogError, match="records one episode per run"):
             draccus.parse(lerobot_record.RecordConfig, args=[*args, "--dataset.num_episodes=3"])
     finally:
@@ -240,46 +239,33 @@ def test_a_lerobot_recording_goes_through_mcap_with_its_phases(recorded, tmp_pat
 @pytest.mark.slow
 def test_lerobot_merges_a_lerobot_recording_with_a_hapticlog_dataset(recorded, tmp_path):
     """`lerobot-edit-dataset --operation.type merge` of a lerobot-record demonstration and a `hapticlog
-    record demo` dataset. hapticlog's writer stores the label as `label.sponge` (no policy input),
-    lerobot-record as `observation.sponge`: LeRobot's merge (which compares the features exactly)
-    refuses the two. A hapticlog dataset written before that (`observation.sponge`, with the one kind
-    mark both recorders write) is accepted; LeRobotDataset reads the result, and hapticlog's reader
-    refuses it in one line (its episodes are in two frame alignments) naming `hapticlog dataset merge`."""
+    record demo` dataset: both recorders store the label as `label.sponge` (no policy input) with the
+    one kind mark, so LeRobot's merge (which compares the features exactly) accepts the two;
+    LeRobotDataset reads the result, and hapticlog's reader refuses it in one line (its episodes are
+    in two frame alignments) naming `hapticlog dataset merge`."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from hapticlog.dataset import writer
     from hapticlog.dataset.reader import HapticDataset
-    from hapticlog.record.recorder import record_demos
-    from hapticlog.sponges import GRID
 
     tmp, root, hl = recorded
-
-    def merge(other: Path, out: Path, check: bool) -> subprocess.CompletedProcess:
-        return lerobot(
-            "edit-dataset",
-            f"--new_repo_id=local/{out.name}",
-            f"--new_root={out}",
-            "--operation.type=merge",
-            "--operation.repo_ids=['local/lr', 'local/hl']",
-            f"--operation.roots=['{root}', '{other}']",
-            tmp=tmp,
-            check=check,
-        )
-
-    proc = merge(hl, tmp_path / "refused", check=False)
-    assert proc.returncode != 0 and "Same features is expected" in proc.stderr, proc.stderr[-2000:]
-
-    old = tmp_path / "hl_old"  # `hapticlog record demo` before the label left the observations
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(writer, "SPONGE_KEY", "observation.sponge")
-        record_demos(old, [GRID[SPONGE]], seed=SEED)
     out = tmp_path / "merged"
-    merge(old, out, check=True)
+    lerobot(
+        "edit-dataset",
+        f"--new_repo_id=local/{out.name}",
+        f"--new_root={out}",
+        "--operation.type=merge",
+        "--operation.repo_ids=['local/lr', 'local/hl']",
+        f"--operation.roots=['{root}', '{hl}']",
+        tmp=tmp,
+        check=True,
+    )
     ds = LeRobotDataset("local/merged", root=out)
     assert ds.meta.total_episodes == 2
     assert list(ds.meta.episodes["length"]) == [2401, 2400]
-    assert ds.meta.features["observation.sponge"]["info"] == {"hapticlog_kind": "demo"}
+    assert ds.meta.features["label.sponge"]["info"] == {"hapticlog_kind": "demo"}
+    assert "observation.sponge" not in ds.meta.features
     assert ds[0]["observation.force"].shape == (6,) and ds[2401]["observation.force"].shape == (6,)
+    assert ds[0]["label.sponge"].shape == (3,)
     with pytest.raises(HapticlogError, match=r"recorded by lerobot-record \(episode 0.*hapticlog dataset merge") as err:
         HapticDataset.open(out)
     assert "\n" not in str(err.value)

@@ -109,3 +109,38 @@ def test_lerobot_records_recordconfig_checks_only_hapticlogs_operators():
     cfg = draccus.parse(lerobot_record.RecordConfig, args=args)
     assert cfg.dataset.num_episodes == 3 and cfg.dataset.fps == 30  # what hapticlog's operators refuse
     assert record_checks._KIND == []
+
+
+def test_frame_label_passes_another_feature_set_through_unchanged():
+    """lerobot-record's build_dataset_frame, wrapped: a feature set without hapticlog's `label.sponge`
+    (another robot's) and the action frame get LeRobot's frame as it is; the arm's observation frame
+    gets the label too, which LeRobot's function skips (its key starts with neither prefix)."""
+    import numpy as np
+    from lerobot.utils.feature_utils import build_dataset_frame
+    from lerobot_robot_hapticlog.dataset_features import install_frame_label
+
+    module = _record_module(build_dataset_frame=build_dataset_frame)
+    install_frame_label(module)
+    install_frame_label(module)  # idempotent
+    patched = module.build_dataset_frame
+    assert patched.__wrapped__ is build_dataset_frame and not hasattr(build_dataset_frame, "_hapticlog_label")
+
+    vector = {"dtype": "float32", "shape": (3,)}
+    other = {
+        "observation.state": {**vector, "names": ["shoulder.pos", "elbow.pos", "gripper.pos"]},
+        "action": {**vector, "names": ["shoulder.pos", "elbow.pos", "gripper.pos"]},
+        "label.other": {**vector, "names": ["stiffness", "lateral_friction", "spinning_friction"]},
+    }
+    values = {"shoulder.pos": 1.0, "elbow.pos": 2.0, "gripper.pos": 3.0, "stiffness": 300.0}
+    for prefix in ("observation", "action"):
+        got, want = patched(other, values, prefix), build_dataset_frame(other, values, prefix)
+        assert got.keys() == want.keys() and all(np.array_equal(got[k], want[k]) for k in want)
+
+    from hapticlog.dataset.labels import SPONGE_KEY
+    from hapticlog.sponges import SPONGE_NAMES
+
+    arm = {**other, SPONGE_KEY: {**vector, "names": list(SPONGE_NAMES)}}
+    sponge = dict(zip(SPONGE_NAMES, (300.0, 0.5, 0.01), strict=True))
+    frame = patched(arm, {**values, **sponge}, "observation")
+    np.testing.assert_array_equal(frame[SPONGE_KEY], np.array([300.0, 0.5, 0.01], dtype=np.float32))
+    assert SPONGE_KEY not in patched(arm, {**values, **sponge}, "action")

@@ -21,9 +21,9 @@ feature is, keeps LeRobot's dotted naming, and leaves room for other labels.
 
 `observation.sponge` (OLD_SPONGE_KEY) is still read, and kept: datasets written before the rename
 carry it, and an append keeps a dataset's one schema, so hapticlog's writer appends it to such a
-dataset. lerobot-record through hapticlog's plugins writes it too: LeRobot's recorder builds
-each frame from the features that start with `observation` or `action` only
-(build_dataset_frame), so it cannot write a `label.` feature without patching more of LeRobot.
+dataset, and lerobot-record recordings made through hapticlog's plugins before they wrote
+`label.sponge` carry it (LeRobot's recorder builds each frame from the features that start with
+`observation` or `action` only; the robot plugin now adds the label to its frames).
 `meta/sponges.jsonl` stays as the record of each episode's extras (the demonstrator's seed, a
 replay's metrics, a bag's provenance) and of exact float64 values; when present, every line is
 checked against its episode's label in the data and a disagreement is refused (a stale file
@@ -42,7 +42,7 @@ from hapticlog.errors import HapticlogError
 from hapticlog.sponges import GRID, SPONGE_NAMES, Sponge
 
 SPONGE_KEY = "label.sponge"  # what hapticlog's writer gives a new dataset
-OLD_SPONGE_KEY = "observation.sponge"  # older datasets and lerobot-record's recordings: a policy input
+OLD_SPONGE_KEY = "observation.sponge"  # older datasets and lerobot-record recordings: a policy input
 SPONGE_KEYS = (SPONGE_KEY, OLD_SPONGE_KEY)
 KIND_INFO_KEY = "hapticlog_kind"
 DROP_SPONGES = f"delete {SPONGES_META} to use the labels in the data"

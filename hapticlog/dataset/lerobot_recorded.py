@@ -1,13 +1,14 @@
 """Datasets recorded by LeRobot's own `lerobot-record` from hapticlog's arms, read as hapticlog's.
 
 With hapticlog's LeRobot plugins (plugins/, docs/lerobot.md) lerobot-record writes hapticlog's
-schema (`observation.force`, `observation.state`, `action`) plus `observation.sponge`, the
-sponge the robot was given (`--robot.sponge`), constant over each episode. What LeRobot does not
+schema (`observation.force`, `observation.state`, `action`) plus `label.sponge`, the
+sponge the robot was given (`--robot.sponge`), constant over each episode (recordings made
+before carry it as `observation.sponge`, RECORDED_SPONGE_KEY, still read). What LeRobot does not
 write is hapticlog's own metadata, so the reader (hapticlog.dataset) takes it from the recording
 instead, with nothing converted or added to the folder:
 
 * meta/hapticlog.json absent: a dataset whose info.json names robot_type pybullet_iiwa or lab_iiwa
-  and has a sponge label (`observation.sponge`) is a recording of one of hapticlog's operators; its kind is the one
+  and has a sponge label (`label.sponge`, or `observation.sponge` in older ones) is a recording of one of hapticlog's operators; its kind is the one
   the teleoperator plugin marked in that feature's `info` at record time (`demo` for
   hapticlog_demonstrator, `replay` for hapticlog_policy; `demo` for recordings made before the
   mark) -- `lerobot_recorded_meta`. The mark is hapticlog's one kind mark, `hapticlog_kind`, the
@@ -20,10 +21,11 @@ instead, with nothing converted or added to the folder:
   the protocol's (400, 2000, 2400). A dataset LeRobot's merge made of both is refused in one line
   (`mixed_alignment`): its episodes are in two frame alignments and reading them as one would
   shift one of the two by a frame;
-* meta/sponges.jsonl absent: each episode's sponge is its `observation.sponge`, as for every
-  hapticlog dataset its label feature (hapticlog.dataset.labels; hapticlog's own writer's key is
-  `label.sponge`, which no policy takes as input: lerobot-record builds its frames from
-  `observation.*` and `action*` features only, so its recordings keep the older key);
+* meta/sponges.jsonl absent: each episode's sponge is its label feature, as for every hapticlog
+  dataset (hapticlog.dataset.labels): `label.sponge`, which no policy takes as input, the key
+  hapticlog's own writer uses too (the robot plugin adds it to the frames lerobot-record builds,
+  which LeRobot fills from `observation.*` and `action*` features only); `observation.sponge` in
+  recordings made before;
 * the frames are read in hapticlog's alignment (`align_frames`): LeRobot stores each frame's
   observation read BEFORE its action, hapticlog the one measured AFTER it, so LeRobot's
   observation k+1 is hapticlog's observation k. The reader pairs them that way (an episode of N
@@ -45,9 +47,9 @@ from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, protocol_phases
 from hapticlog.errors import HapticlogError
 
 ROBOT_TYPES = ("pybullet_iiwa", "lab_iiwa")
-# the sponge label's key in lerobot-record's recordings (the plugins write it): `observation.sponge`,
-# since LeRobot's recorder fills only `observation*`/`action*` features (build_dataset_frame);
-# hapticlog's own writer uses dataset.labels.SPONGE_KEY, `label.sponge`, no policy's input
+# the sponge label's key in lerobot-record's recordings made before the plugins wrote
+# dataset.labels.SPONGE_KEY (`label.sponge`, no policy's input) as hapticlog's own writer does:
+# `observation.sponge`, read (sponge_key), never written; and where older recordings kept their mark
 RECORDED_SPONGE_KEY = OLD_SPONGE_KEY
 # the mark lerobot-record recordings carried in observation.sponge's info before they carried
 # hapticlog_kind (dataset.labels.KIND_INFO_KEY): read, never written

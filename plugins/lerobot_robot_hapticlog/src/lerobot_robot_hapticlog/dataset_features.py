@@ -10,23 +10,38 @@ one (9,) `observation.state`, which hapticlog and the haptic_lfd policy refuse.
 `install_feature_groups()` wraps the function aggregate_pipeline_dataset_features calls: for an
 observation whose scalar keys are exactly those of pybullet_iiwa / lab_iiwa it returns
 hapticlog's groups (`observation.force` (6,) fx..tz, `observation.state` (3,) x, y, z, and
-`observation.sponge` (3,), the sponge label); every other robot's features are passed through to
-LeRobot's function unchanged. LeRobot's build_dataset_frame then fills each group by its names.
+`label.sponge` (3,), the sponge label, hapticlog.dataset.labels.SPONGE_KEY); every other robot's
+features are passed through to LeRobot's function unchanged. LeRobot's build_dataset_frame then
+fills each `observation.*` group by its names.
+
+The label is `label.sponge`, as in every dataset hapticlog's own writer makes, so that no policy
+takes it as input (LeRobot's policy features are the `observation*` and `action*` keys) and
+LeRobot's merge, which compares features exactly, accepts a recording beside a `hapticlog record`
+dataset. But LeRobot's build_dataset_frame fills only the features whose key starts with the
+prefix it is given (`observation`, `action`), so `install_feature_groups()` also wraps the name
+lerobot-record's record_loop calls (lerobot.scripts.lerobot_record.build_dataset_frame, where it
+is looked up, when that module is loaded): for the observation frame of a feature set holding
+hapticlog's `label.sponge` it adds the label from the observation, and returns LeRobot's frame
+unchanged for every other feature set and for the action frame. Recordings made before carry
+the label as `observation.sponge` (hapticlog.dataset.lerobot_recorded.RECORDED_SPONGE_KEY),
+still read.
 """
 
 from __future__ import annotations
 
 import functools
+import sys
 
+import numpy as np
 from lerobot.datasets import pipeline_features
 from lerobot.utils.constants import OBS_STR
 
-from hapticlog.dataset.lerobot_recorded import RECORDED_SPONGE_KEY
+from hapticlog.dataset.labels import SPONGE_KEY
 from hapticlog.episode import FORCE_KEY, POSITION_NAMES, STATE_KEY, WRENCH_NAMES
 from hapticlog.lerobot_version import check_lerobot_version, require
 from hapticlog.sponges import SPONGE_NAMES
 
-HAPTICLOG_GROUPS = {FORCE_KEY: WRENCH_NAMES, STATE_KEY: POSITION_NAMES, RECORDED_SPONGE_KEY: SPONGE_NAMES}
+HAPTICLOG_GROUPS = {FORCE_KEY: WRENCH_NAMES, STATE_KEY: POSITION_NAMES, SPONGE_KEY: SPONGE_NAMES}
 _ARM_KEYS = frozenset(name for names in HAPTICLOG_GROUPS.values() for name in names)
 
 
@@ -44,10 +59,41 @@ def _grouped(original, hw_features: dict, prefix: str, use_video: bool = True) -
     return out
 
 
+def _labelled(original, ds_features: dict, values: dict, prefix: str) -> dict:
+    frame = original(ds_features, values, prefix)
+    spec = ds_features.get(SPONGE_KEY)
+    names = spec.get("names") if isinstance(spec, dict) else None
+    if prefix != OBS_STR or names != list(SPONGE_NAMES) or not all(name in values for name in names):
+        return frame
+    frame[SPONGE_KEY] = np.array([values[name] for name in names], dtype=np.float32)
+    return frame
+
+
+def _record_modules() -> list:
+    """lerobot-record's module(s), if loaded: its console script imports it before LeRobot imports
+    the plugins; `python -m` runs it as __main__. Empty in every other program."""
+    modules = (sys.modules.get(name) for name in ("lerobot.scripts.lerobot_record", "__main__"))
+    return [m for m in modules if m is not None and callable(getattr(m, "record_loop", None))]
+
+
+def install_frame_label(module) -> None:
+    """Idempotent: wrap `build_dataset_frame` in lerobot-record's `module` once."""
+    require(module, "build_dataset_frame")
+    current = module.build_dataset_frame
+    if getattr(current, "_hapticlog_label", False):
+        return
+    wrapped = functools.wraps(current)(functools.partial(_labelled, current))
+    wrapped._hapticlog_label = True  # type: ignore[attr-defined]
+    module.build_dataset_frame = wrapped
+
+
 def install_feature_groups() -> None:
-    """Idempotent: wrap pipeline_features.hw_to_dataset_features once."""
+    """Idempotent: wrap pipeline_features.hw_to_dataset_features once, and lerobot-record's
+    build_dataset_frame if lerobot-record is the program."""
     check_lerobot_version()
     require(pipeline_features, "hw_to_dataset_features")
+    for module in _record_modules():
+        install_frame_label(module)
     current = pipeline_features.hw_to_dataset_features
     if getattr(current, "_hapticlog_groups", False):
         return

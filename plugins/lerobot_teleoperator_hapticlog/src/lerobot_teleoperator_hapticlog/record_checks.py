@@ -37,7 +37,7 @@ line naming the flags to change, what a hapticlog operator cannot record. Only r
   timer must cover the episode's frames at that rate with LOOP_MARGIN to spare.
 
 The kind. The operator is known here, not in the dataset LeRobot writes, so the kind is written
-into `observation.sponge`'s `info` as hapticlog's one kind mark, `hapticlog_kind`
+into `label.sponge`'s `info` as hapticlog's one kind mark, `hapticlog_kind`
 (hapticlog.dataset.labels.KIND_INFO_KEY, the mark hapticlog's own writer puts there, so LeRobot's
 merge accepts a recording beside a `hapticlog record demo` dataset): a policy run is read as a
 `replay` dataset, a demonstration as a `demo` one. lerobot-record builds the
@@ -63,8 +63,8 @@ import shutil
 import time
 from pathlib import Path
 
-from hapticlog.dataset.labels import KIND_INFO_KEY
-from hapticlog.dataset.lerobot_recorded import RECORDED_SPONGE_KEY, ROBOT_TYPES
+from hapticlog.dataset.labels import KIND_INFO_KEY, SPONGE_KEY
+from hapticlog.dataset.lerobot_recorded import ROBOT_TYPES
 from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, FPS, POSITION_NAMES
 from hapticlog.errors import HapticlogError
 
@@ -229,8 +229,8 @@ def _marking(original):
     @functools.wraps(original)
     def combine_feature_dicts(*dicts):
         out = original(*dicts)
-        if _KIND and RECORDED_SPONGE_KEY in out:
-            out[RECORDED_SPONGE_KEY]["info"] = {KIND_INFO_KEY: _KIND[0]}
+        if _KIND and SPONGE_KEY in out:
+            out[SPONGE_KEY]["info"] = {KIND_INFO_KEY: _KIND[0]}
         return out
 
     combine_feature_dicts._hapticlog_kind = True  # type: ignore[attr-defined]

@@ -28,7 +28,8 @@ from .configuration_haptic_lfd import ACTION_KEY, FORCE_KEY, HapticLfdError
 
 # the dataset kind in the sponge label's info (hapticlog.dataset.labels): written by hapticlog's
 # writer (under label.sponge; observation.sponge in datasets written before, and appends to them)
-# and, since both recorders write one mark, by its lerobot-record plugins (observation.sponge);
+# and, since both recorders write one mark, by its lerobot-record plugins (label.sponge too;
+# observation.sponge in recordings made before);
 # recordings made before that carry _OLD_RECORDED_KIND_KEY (hapticlog.dataset.lerobot_recorded)
 _SPONGE_KEYS = ("label.sponge", "observation.sponge")
 _KIND_KEY = "hapticlog_kind"
