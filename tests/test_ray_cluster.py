@@ -111,14 +111,20 @@ def _when_busy(node, action, timeout: float = 120) -> threading.Thread:
     return thread
 
 
-def test_ordered_map_keeps_input_order_and_uses_both_nodes(cluster):
+def test_ordered_map_keeps_input_order_and_uses_both_nodes(cluster, tmp_path):
     from hapticlog.scale.ray_map import ordered_map
+
+    seen = str(tmp_path)  # one file per node that has started a block: a barrier, not a sleep
 
     def where(x: int) -> tuple[int, str]:  # pickled by value: a test-local function
         import ray
 
-        time.sleep(0.05)  # long enough that both nodes take blocks
-        return x * x, ray.get_runtime_context().get_node_id()
+        node = ray.get_runtime_context().get_node_id()
+        Path(seen, node).touch()
+        deadline = time.monotonic() + 120  # a node's first worker can take seconds to start under load
+        while len(os.listdir(seen)) < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)  # the head's one CPU is busy with this block, so the next must go to the other node
+        return x * x, node
 
     out = list(ordered_map(where, range(40), address=cluster.address, block=2))
     assert [y for y, _ in out] == [x * x for x in range(40)]
