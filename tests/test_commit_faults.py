@@ -10,6 +10,7 @@ recording with a new writer and checks that the finished dataset holds every epi
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 from pathlib import Path
@@ -90,14 +91,32 @@ def _run_stopped(root: Path, start: int, k: int, action=None) -> bool:
     return code == STOPPED
 
 
-def _lerobot_view(root: Path) -> tuple[int, int, np.ndarray, list[int]]:
+_VIEWS: dict[str, tuple[int, int, dict, list[int]]] = {}
+
+
+def _tree_digest(root: Path) -> str:
+    """Every file's relative path and bytes under `root` but the writer's lock (it holds the stopped
+    writer's pid, and LeRobot never opens it): two stops that leave the same digest leave the same
+    dataset, so LeRobot (deterministic) loads the same from both."""
+    digest = hashlib.sha256()
+    for path in sorted(p for p in root.rglob("*") if p.is_file() and p != root / files.LOCK_PATH):
+        digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
+def _lerobot_view(root: Path) -> tuple[int, int, dict, list[int]]:
     """(total_episodes, total_frames) as LeRobot's metadata says, and the frames and episode rows
-    LeRobot actually loads."""
+    LeRobot actually loads. Most stops leave the dataset as an earlier stop did (a commit builds its
+    next state beside the dataset), so LeRobot's load (most of this test's time) is made once per
+    distinct dataset, keyed by its bytes."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    ds = LeRobotDataset("hapticlog/faults", root=root)
-    frames = ds.hf_dataset.with_format("numpy")[:]
-    return ds.meta.total_episodes, ds.meta.total_frames, frames, list(ds.meta.episodes["episode_index"])
+    key = _tree_digest(root)
+    if key not in _VIEWS:
+        ds = LeRobotDataset("hapticlog/faults", root=root)
+        frames = ds.hf_dataset.with_format("numpy")[:]
+        _VIEWS[key] = (ds.meta.total_episodes, ds.meta.total_frames, frames, list(ds.meta.episodes["episode_index"]))
+    return _VIEWS[key]
 
 
 def _check_consistent(root: Path, finished: set[int], lerobot: bool = True) -> int:
