@@ -257,8 +257,10 @@ def test_a_local_run_never_imports_ray(tmp_path):
 
 
 def test_experiment_on_the_cluster_gives_the_local_runs_per_case_results(cluster, tmp_path):
-    """`hapticlog experiment --ray`: each replicate a Ray task on the two nodes; the pool recorded on
-    the cluster; every case's endpoints equal those of the same replicate computed locally."""
+    """`hapticlog experiment --ray`: the replicate a Ray task; the pool recorded on the cluster's two
+    nodes; every case's endpoints equal those of the same replicate computed locally. One replicate
+    (each costs a minute of lab recording and playback on a quiet machine): spreading several over
+    the nodes is ordered_map's job, tested above."""
     import dataclasses
 
     from hapticlog.study.cells import CELLS
@@ -268,10 +270,10 @@ def test_experiment_on_the_cluster_gives_the_local_runs_per_case_results(cluster
     cell = dataclasses.replace(CELLS["smoke"], name="smoke_ray", pool_size=40, m_values=(10, 20), probe_explorations=5)
     out = tmp_path / "ray_run"
     lines: list[str] = []
-    results = run_cell(cell, out, workers=1, replicates=2, say=lines.append, ray=cluster.address)
-    assert results is not None and results["replicates"] == 2 and "Ray cluster" in lines[0]
-    local = run_replicate(cell, 1, draw_subsets(cell, 1, ensure_pool(cell, out, 1)))
-    on_ray = json.loads((out / "replicates" / "r01.json").read_text())
+    results = run_cell(cell, out, workers=1, replicates=1, say=lines.append, ray=cluster.address)
+    assert results is not None and results["replicates"] == 1 and "Ray cluster" in lines[0]
+    local = run_replicate(cell, 0, draw_subsets(cell, 0, ensure_pool(cell, out, 1)))
+    on_ray = json.loads((out / "replicates" / "r00.json").read_text())
     assert on_ray["seeds"] == local["seeds"]
     key = lambda c: (c["split"], c["model"], c["sponge"])  # noqa: E731
     assert sorted(on_ray["cases"], key=key) == sorted(local["cases"], key=key)  # every endpoint, bit for bit
