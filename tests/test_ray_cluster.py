@@ -124,11 +124,13 @@ def test_ordered_map_keeps_input_order_and_uses_both_nodes(cluster, tmp_path):
         deadline = time.monotonic() + 120  # a node's first worker can take seconds to start under load
         while len(os.listdir(seen)) < 2 and time.monotonic() < deadline:
             time.sleep(0.01)  # the head's one CPU is busy with this block, so the next must go to the other node
-        return x * x, node
+        return x * x, node, os.nice(0)
 
     out = list(ordered_map(where, range(40), address=cluster.address, block=2))
-    assert [y for y, _ in out] == [x * x for x in range(40)]
-    assert len({node for _, node in out}) == 2
+    assert [y for y, _, _ in out] == [x * x for x in range(40)]
+    assert len({node for _, node, _ in out}) == 2
+    # local_cluster's workers run at the driver's priority, not Ray's default niceness 15
+    assert {nice for _, _, nice in out} == {os.nice(0)}
 
 
 def test_ordered_map_raises_the_functions_own_error_not_a_ray_wrapper(cluster):

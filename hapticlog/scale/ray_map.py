@@ -164,6 +164,11 @@ def local_cluster(nodes: int = 2, cpus: int = 1) -> Iterator[Any]:
     _ray_settings()
     os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # a test cluster reports nowhere
+    # Ray starts its workers at niceness 15 (its worker_niceness), so on a shared machine, e.g. CI's
+    # two cores beside another test worker, a block waits behind every normal-priority process: the
+    # cluster module took 647 s there instead of ~200 s. This cluster's workers compete as equals
+    # with the local pool they are compared with; a cluster started with `ray start` keeps Ray's 15.
+    os.environ.setdefault("RAY_worker_niceness", "0")
     from ray.cluster_utils import Cluster
 
     # Token auth off: it would write ~/.ray/auth_token; this cluster only listens on loopback.
