@@ -98,7 +98,7 @@ def _edit_json(path: Path, fn) -> None:
 def _outputs(policy_dir, forces):
     from hapticlog.train import inference
 
-    inference._CACHE.clear()
+    inference._load_once.cache_clear()
     return inference.generate_motion(policy_dir, forces)
 
 

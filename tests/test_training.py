@@ -157,7 +157,7 @@ def test_checkpoint_reloads_with_identical_outputs(encoder_dir, tmp_path):
     out = train_lfd(encoder_dir, f, m, tmp_path / "lfd", epochs=2000, seed=0, progress=False)
     ft, _ = synthetic(3, seed=5)
     a = hapticlog.generate_motion(out, ft)
-    inference._CACHE.clear()
+    inference._load_once.cache_clear()
     b = hapticlog.generate_motion(out, ft)
     assert a.shape == (3, 2000, 3) and a.dtype == np.float32
     assert np.array_equal(a, b)

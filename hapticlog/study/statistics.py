@@ -60,6 +60,10 @@ def hedges_g(d: np.ndarray) -> float:
 
 
 def bootstrap_means(d: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """N_BOOT means of d resampled with replacement. Not scipy.stats.bootstrap, which computes the
+    same percentile interval (tests/test_formulas_statistics.py checks it against scipy's) but draws
+    its resamples in another order: the registered analyses fixed this resampler and its seed, and
+    every committed results.json reproduces bit for bit from it (scripts/reanalyse_results.py)."""
     idx = rng.integers(0, len(d), size=(N_BOOT, len(d)))
     return d[idx].mean(axis=1)
 

@@ -3,25 +3,26 @@ without touching LeRobot's processor plumbing."""
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
 
 from hapticlog.errors import HapticlogError
 
-_CACHE: dict[tuple[str, float], tuple] = {}
-
 
 def _load(policy_dir: str | Path):
-    from hapticlog.train.checkpoints import load_checkpoint
-
     path = Path(policy_dir)
     cfg = path / "config.json"
-    key = (str(path.resolve()), cfg.stat().st_mtime if cfg.is_file() else 0.0)
-    if key not in _CACHE:
-        _CACHE.clear()  # one checkpoint at a time is enough; keeps memory flat in sweeps
-        _CACHE[key] = load_checkpoint(path)
-    return _CACHE[key]
+    return _load_once(str(path.resolve()), cfg.stat().st_mtime if cfg.is_file() else 0.0)
+
+
+@functools.lru_cache(maxsize=1)  # one checkpoint at a time is enough; keeps memory flat in sweeps
+def _load_once(resolved: str, config_mtime: float) -> tuple:
+    """The checkpoint at `resolved`, loaded again when its config.json changes (the mtime is in the key)."""
+    from hapticlog.train.checkpoints import load_checkpoint
+
+    return load_checkpoint(Path(resolved))
 
 
 def generate_motion(policy_dir: str | Path, forces: np.ndarray) -> np.ndarray:
