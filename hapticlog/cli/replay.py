@@ -4,12 +4,14 @@ compare its force profile with a reference demonstration (see docs/replay.md).""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from hapticlog.errors import HapticlogError
 from hapticlog.limits import ABOVE_TABLE, BELOW_TABLE, SafetyLimits
+
+if TYPE_CHECKING:
+    from hapticlog.replay.session import DryRunPlan, ReplayReport
 
 _SAFETY = "Safety limits"
 _default = SafetyLimits.default
@@ -97,16 +99,29 @@ def replay(
 
     The motion is a policy's (explore the sponge, generate, play) or a recorded demonstration's;
     with --reference, motion and force-profile RMSE against a demonstration of the same sponge."""
-    if (policy is None) == (dataset is None):
-        raise HapticlogError("give exactly one of --policy DIR (with --sponge) or --dataset DIR (with --episode)")
-    if policy is not None and sponge is None:
-        raise HapticlogError("--policy needs --sponge NAME (a grid name like k2-f2, or k=..:mu=..)")
-    if dataset is not None and sponge is not None:
-        raise HapticlogError("--sponge goes with --policy; a --dataset episode brings its own sponge")
-    if record_root is not None:  # the writer refuses it too, but only after the arm has played
-        from hapticlog.dataset.files import refuse_inside_dataset
+    from hapticlog.replay.session import ReplayRequest, ReplaySession, record
 
-        refuse_inside_dataset(record_root, "the replay dataset --record-root")
+    request = ReplayRequest(
+        policy=policy,
+        sponge=sponge,
+        dataset=dataset,
+        episode=episode,
+        robot=robot,
+        robot_options=tuple(robot_option),
+        reference=reference,
+        record_root=record_root,
+        realtime=realtime,
+        dry_run=dry_run,
+        execute=execute,
+        max_speed=max_speed,
+        max_acceleration=max_acceleration,
+        max_force=max_force,
+        max_start_jump=max_start_jump,
+        table_height=table_height,
+        below_table=below_table,
+        above_table=above_table,
+    )
+    request.check()
     if rrd is not None or rerun:
         from hapticlog.viz.stream import check_rrd_path, check_viewer_can_spawn, finish
 
@@ -116,104 +131,49 @@ def replay(
             check_viewer_can_spawn()
 
     from hapticlog.record.recorder import sigterm_as_interrupt
-    from hapticlog.replay import player as rp
-    from hapticlog.replay.metrics import tracking_error
-    from hapticlog.robots.factory import is_simulated, make_robot_from_spec
-    from hapticlog.robots.options import parse_options
-    from hapticlog.sponges import parse_one_sponge
 
-    chosen = parse_one_sponge(sponge) if sponge is not None else None
-
-    arm = make_robot_from_spec(robot, parse_options(robot_option), execute=execute and not dry_run)
     # Everything that can be refused without moving is refused before connecting: the limits (robot's
     # hard limits, its table height) and, for --dataset, the whole motion read from the file.
-    th = table_height if table_height is not None else getattr(arm, "table_height", None)
-    limits = SafetyLimits.for_table(
-        th,
-        below=below_table,
-        above=above_table,
-        max_speed=max_speed,
-        max_acceleration=max_acceleration,
-        max_force=max_force,
-        max_normal_force=max_force,
-        max_start_jump=max_start_jump,
-    )
-    limits = rp.within_robot_box(limits, arm)  # a real arm's driver refuses targets outside its own box
-    rp.check_limits(arm, limits)
-    if dataset is not None:
-        motion, chosen, _ = rp.dataset_motion(dataset, episode)
-        rp.check_motion(arm, motion, limits)
-    assert chosen is not None  # --policy came with --sponge (checked above); an episode brings its own
-    ref = rp.find_reference(reference, chosen) if reference is not None else None
-    arm.connect()
-    try:
-        simulated = is_simulated(arm)
-        dry = dry_run or (not simulated and not execute)
-        pace = realtime or not simulated
-        if dry:
-            _dry_run(arm, rp, limits, policy, dataset, episode, ref, simulated)
+    with ReplaySession(request) as session:
+        if session.dry:
+            _print_plan(session.plan())
             return
         rec = _recording(rerun, rrd)
         on_frame = _live_logger(rec) if rec is not None else None
         try:
             with sigterm_as_interrupt():
-                if dataset is not None:
-                    run = rp.replay_dataset(arm, dataset, episode, limits, pace, on_frame=on_frame)
-                else:
-                    assert policy is not None  # exactly one of --policy and --dataset (checked above)
-                    run = rp.replay_policy(arm, policy, chosen, limits, pace, on_frame=on_frame)
-            metrics = rp.replay_metrics(run.result.episode, ref[1]) if ref is not None else None
+                report = session.play(on_frame=on_frame)
             if rec is not None:
-                _log_result(rec, run, ref, reference, th)
+                _log_result(rec, report)
         finally:
             if rec is not None:
-                from hapticlog.viz.stream import check_rrd_path, check_viewer_can_spawn, finish
+                from hapticlog.viz.stream import finish
 
                 finish(rec)
-    finally:
-        arm.disconnect()
 
-    res = run.result
-    source = f"policy {policy}" if policy is not None else f"{dataset} episode {episode}"
-    label = chosen.name or f"k={chosen.stiffness:g}:mu={chosen.lateral_friction:g}"
+    res = report.run.result
     typer.echo(
-        f"replayed {source} on sponge {label}: {len(res.episode)}/{res.planned_frames} frames "
+        f"replayed {request.source} on sponge {report.sponge_label}: {len(res.episode)}/{res.planned_frames} frames "
         f"(approach {len(res.approach)} frames), peak |fz| {res.peak_normal_force:.1f} N"
     )
     if res.stop is not None:
         typer.echo(str(res.stop))
-    tracking = tracking_error(res.episode)
+    tracking = report.tracking
     typer.echo(
         f"tracking error (measured vs commanded, same frame): mean {tracking['mean_m'] * 1000:.2f} mm, "
         f"p99 {tracking['p99_m'] * 1000:.2f} mm, max {tracking['max_m'] * 1000:.2f} mm"
     )
     if res.jitter is not None:
         typer.echo(f"pacing: {res.jitter}")
-    if metrics is not None and ref is not None:
-        typer.echo(f"vs {reference} episode {ref[0]} (same sponge):")
+    metrics = report.metrics
+    if metrics is not None:
+        typer.echo(f"vs {reference} episode {report.reference_episode} (same sponge):")
         for line in _fmt_metrics(metrics):
             typer.echo("  " + line)
     if record_root is not None:
-        from hapticlog.dataset.writer import HapticDatasetWriter
-
-        extra = {
-            "source": run.source,
-            "metrics": metrics,
-            "reference": {"dataset": str(reference.resolve()), "episode": ref[0]}
-            if ref is not None and reference is not None
-            else None,
-            "completed": res.completed,
-            "tracking_error": tracking,
-            "force_stop": res.stop.to_json() if res.stop is not None else None,
-            "limits": limits.to_json(),
-            "pacing": res.jitter.to_json() if res.jitter is not None else None,
-        }
-        recording = {"robot": getattr(arm, "name", robot), "table_height": limits.table_height}
-        with HapticDatasetWriter.open_or_create(record_root, "replay", recording=recording, commit_every=1) as writer:
-            index = writer.num_episodes
-            writer.add_episode(run.episode, run.sponge, extra)
-        typer.echo(f"recorded as episode {index} of {record_root} ({len(run.episode)} frames)")
-    summary = "stopped on force" if res.stop is not None else "completed"
+        index = record(report, record_root)
+        typer.echo(f"recorded as episode {index} of {record_root} ({len(report.run.episode)} frames)")
+    summary = "stopped on force" if report.stopped else "completed"
     if metrics is not None:
         typer.echo(
             f"summary: {summary}; motion RMSE {metrics['motion_rmse_m'] * 1000:.2f} mm, normal-force RMSE "
@@ -221,48 +181,33 @@ def replay(
         )
     else:
         typer.echo(f"summary: {summary} (no --reference, no metrics)")
-    if res.stop is not None:
+    if report.stopped:
         raise typer.Exit(3)
 
 
-def _dry_run(arm, rp, limits, policy, dataset, episode, ref, simulated: bool) -> None:
+def _print_plan(plan: DryRunPlan) -> None:
     import numpy as np
 
-    from hapticlog.episode import EXPLORATION_FRAMES
-
-    if dataset is not None:
-        motion, _, _ = rp.dataset_motion(dataset, episode)
-        what = f"{dataset} episode {episode}"
-    else:
-        if ref is None:
-            raise HapticlogError(
-                "a dry run of --policy cannot explore (that moves the arm); give --reference DEMOS so the "
-                "motion is generated from that demo's recorded exploration"
-            )
-        motion = rp.policy_motion(policy, ref[1].force[:EXPLORATION_FRAMES])
-        what = f"policy {policy} (from the reference demo's exploration)"
-    home = getattr(arm, "start_on_execute", None)  # an arm that goes home before it plays
-    if home is not None:
-        here = np.array([arm.get_observation()[k] for k in "xyz"])
+    if plan.home is not None and plan.home_from is not None:
         typer.echo(
-            f"dry run: with --execute the arm first goes home: from {np.round(here, 4).tolist()} to "
-            f"{np.round(home, 4).tolist()} m (a planned motion, face down), then plays from there"
+            f"dry run: with --execute the arm first goes home: from {np.round(plan.home_from, 4).tolist()} to "
+            f"{np.round(plan.home, 4).tolist()} m (a planned motion, face down), then plays from there"
         )
-    start, approach = rp.plan_motion(arm, motion, limits, start=home)
-    plan = np.concatenate([start[None], approach, motion])
-    speed = np.linalg.norm(np.diff(plan, axis=0), axis=1) * 100
-    acc = np.linalg.norm(np.diff(plan, n=2, axis=0), axis=1) * 1e4
-    lo, hi = motion.min(axis=0), motion.max(axis=0)
-    typer.echo(f"dry run: {what}: plan passes the safety checks; nothing was moved")
-    typer.echo(f"  start {np.round(start, 4).tolist()} m, approach {len(approach)} frames, motion {len(motion)} frames")
+    lo, hi = plan.extent
+    limits = plan.limits
+    typer.echo(f"dry run: {plan.what}: plan passes the safety checks; nothing was moved")
+    typer.echo(
+        f"  start {np.round(plan.start, 4).tolist()} m, approach {plan.approach_frames} frames, "
+        f"motion {plan.motion_frames} frames"
+    )
     typer.echo(
         f"  motion extent x [{lo[0]:.4f}, {hi[0]:.4f}] y [{lo[1]:.4f}, {hi[1]:.4f}] z [{lo[2]:.4f}, {hi[2]:.4f}] m"
     )
     typer.echo(
-        f"  peak speed {speed.max():.3f} m/s (limit {limits.max_speed}), peak acceleration {acc.max():.2f} m/s^2 "
-        f"(limit {limits.max_acceleration}), force limit {limits.max_force} N"
+        f"  peak speed {plan.peak_speed:.3f} m/s (limit {limits.max_speed}), peak acceleration "
+        f"{plan.peak_acceleration:.2f} m/s^2 (limit {limits.max_acceleration}), force limit {limits.max_force} N"
     )
-    if not simulated:
+    if not plan.simulated:
         typer.echo("  pass --execute to move the robot")
 
 
@@ -290,18 +235,25 @@ def _live_logger(rec):
     return log
 
 
-def _log_result(rec, run, ref, reference: Path | None, table_height) -> None:
+def _log_result(rec, report: ReplayReport) -> None:
     from hapticlog.viz.comparison import log_comparison
     from hapticlog.viz.episode_log import log_episode
     from hapticlog.workspace import DEFAULT_TABLE_HEIGHT
 
-    th = float(table_height) if table_height is not None else DEFAULT_TABLE_HEIGHT
-    if ref is not None and reference is not None:
+    run, reference = report.run, report.request.reference
+    th = float(report.table_height) if report.table_height is not None else DEFAULT_TABLE_HEIGHT
+    if report.reference_demo is not None and report.reference_episode is not None and reference is not None:
         from hapticlog.dataset.reader import HapticDataset
 
-        ref_sponge = HapticDataset.open(reference, "demo").sponges[ref[0]]
+        ref_sponge = HapticDataset.open(reference, "demo").sponges[report.reference_episode]
         log_comparison(
-            rec, run.episode, ref[1], "comparison", sponge=run.sponge, reference_sponge=ref_sponge, table_height=th
+            rec,
+            run.episode,
+            report.reference_demo,
+            "comparison",
+            sponge=run.sponge,
+            reference_sponge=ref_sponge,
+            table_height=th,
         )
     else:
         log_episode(rec, run.episode, run.sponge, prefix="comparison", table_height=th)
