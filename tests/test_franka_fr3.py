@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -176,21 +177,26 @@ def test_realtime_is_only_relaxed_on_a_loopback_address():
     assert FrankaFR3Config(host="127.0.0.1", table_height=0.2, realtime="ignore").realtime == "ignore"
 
 
-def test_replay_of_a_recorded_wipe_prints_its_tracking_error_and_records_it(sim, demos, tmp_path):
+@pytest.fixture(scope="module")
+def replayed(sim, demos, tmp_path_factory):
+    """A dry run, then the demonstration's wipe played on the arm into a replay dataset: (dataset,
+    dry run, replay). The server-kill test appends to a copy of this dataset."""
+    out = tmp_path_factory.mktemp("replayed") / "replays"
+    args = [*_replay_args(sim.host), "--dataset", str(demos), "--episode", "0"]
+    return out, _hl(*args), _hl(*args, "--execute", "--record-root", str(out))
+
+
+def test_replay_of_a_recorded_wipe_prints_its_tracking_error_and_records_it(replayed, demos):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from hapticlog.dataset.reader import HapticDataset
     from hapticlog.episode import WIPE_FRAMES
 
-    out = tmp_path / "replays"
-    args = _replay_args(sim.host)
-    args += ["--dataset", str(demos)]
-    dry = _hl(*args, "--episode", "0")
+    out, dry, proc = replayed
     assert dry.returncode == 0, dry.stderr
     assert "dry run" in dry.stdout and "pass --execute" in dry.stdout
     assert "with --execute the arm first goes home" in dry.stdout and "to [0.55, 0.0, 0.21] m" in dry.stdout
     planned = int(dry.stdout.split("approach ")[1].split(" frames")[0])
-    proc = _hl(*args, "--episode", "0", "--execute", "--record-root", str(out))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert f"{WIPE_FRAMES}/{WIPE_FRAMES} frames (approach {planned} frames)" in proc.stdout  # the plan shown
     line = next(x for x in proc.stdout.splitlines() if x.startswith("tracking error"))
@@ -254,18 +260,17 @@ def test_record_demo_on_the_arm_needs_execute_and_refuses_without_contact(sim, t
     assert "contact" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
 
 
-def test_server_killed_mid_motion_gives_one_line_and_keeps_the_dataset(demos, tmp_path):
+def test_server_killed_mid_motion_gives_one_line_and_keeps_the_dataset(replayed, demos, tmp_path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from hapticlog.episode import WIPE_FRAMES
 
-    server = FrankySim(tmp_path / "server.log").start()
     out = tmp_path / "replays"
+    shutil.copytree(replayed[0], out)  # a replay dataset holding one finished replay
+    server = FrankySim(tmp_path / "server.log").start()
     args = _replay_args(server.host)
     args += ["--dataset", str(demos), "--episode", "0", "--execute", "--record-root", str(out)]
     try:
-        first = _hl(*args)
-        assert first.returncode == 0, first.stderr
         session = server.sessions() + 1
         proc = subprocess.Popen(
             [str(BIN / "hapticlog"), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
