@@ -29,7 +29,7 @@ from hapticlog.errors import HapticlogError
 from hapticlog.mcap.messages import FRAME_NS, MAX_STAMP_NS
 from hapticlog.mcap.read import read_bag
 from hapticlog.mcap.resample import resample
-from hapticlog.mcap.split import convert_bag
+from hapticlog.mcap.convert import convert_bag
 from hapticlog.mcap.write import episode_to_bag
 
 runner = CliRunner()

@@ -14,12 +14,13 @@ from rosbags.typesys import Stores, get_typestore
 
 from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, FPS, PHASES, Episode, exploration_phases
 from hapticlog.errors import HapticlogError
+from hapticlog.mcap.convert import BagImport, bag_to_episode, convert_bag
 from hapticlog.mcap.decode import fast_decode, stamp_ns
 from hapticlog.mcap.messages import FRAME_NS, POSE_MSGDEF, POSE_TYPE, WRENCH_MSGDEF, WRENCH_TYPE
 from hapticlog.mcap.read import read_bag
 from hapticlog.mcap.resample import Resampled, resample
 from hapticlog.mcap.ros_topics import DEFAULT_COMMAND_TOPIC, NO_COMMAND_TOPIC, PHASE_TOPIC
-from hapticlog.mcap.split import BagImport, bag_to_episode, convert_bag, split_frames
+from hapticlog.mcap.split import split_frames
 from hapticlog.mcap.write import episode_to_bag
 
 TS = get_typestore(Stores.ROS2_HUMBLE)

@@ -12,7 +12,7 @@ from test_mcap import POSE, T0, WRENCH, T, pose_msg, synthetic_records, wrench_m
 from typer.testing import CliRunner
 
 from hapticlog.cli import app
-from hapticlog.mcap.split import convert_bag
+from hapticlog.mcap.convert import convert_bag
 
 runner = CliRunner()
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"

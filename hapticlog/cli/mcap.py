@@ -129,7 +129,7 @@ def import_mcap(
         from hapticlog.mcap.names import check_topic_name
 
         check_topic_name(command_topic, "--command-topic")
-    from hapticlog.mcap.split import convert_bag
+    from hapticlog.mcap.convert import convert_bag
 
     if kind not in KINDS:
         raise HapticlogError(f"unknown --kind {kind!r}; expected demo, exploration or auto")
