@@ -36,7 +36,8 @@ def prepare(work: Path) -> tuple[Path, Path]:
     if (enc / "model.safetensors").is_file() and (demos / "meta" / "info.json").is_file():
         return enc, demos
     from hapticlog.dataset.reader import HapticDataset
-    from hapticlog.record.recorder import record_demos, record_exploration
+    from hapticlog.record.demos import record_demos
+    from hapticlog.record.recorder import record_exploration
     from hapticlog.sponges import GRID
     from hapticlog.train.api import pretrain
 

@@ -21,7 +21,8 @@ import hapticlog  # noqa: F401  (quiets torchcodec's FFmpeg traceback)
 from hapticlog.dataset.reader import HapticDataset
 from hapticlog.dataset.writer import HapticDatasetWriter
 from hapticlog.episode import FEATURES, PHASES
-from hapticlog.record.recorder import explore_episodes, record_exploration
+from hapticlog.record.recorder import record_exploration
+from hapticlog.record.workers import explore_episodes
 
 
 def bare_simulation(n: int, workers: int, seed: int) -> float:

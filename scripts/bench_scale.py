@@ -33,7 +33,8 @@ from pathlib import Path
 
 import hapticlog  # noqa: F401  (quiets torchcodec's FFmpeg traceback)
 from hapticlog.dataset.reader import HapticDataset
-from hapticlog.record.recorder import explore_episodes, record_exploration
+from hapticlog.record.recorder import record_exploration
+from hapticlog.record.workers import explore_episodes
 from hapticlog.scale.ray_map import local_cluster, ordered_map, ray_session
 
 

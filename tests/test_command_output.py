@@ -26,7 +26,8 @@ def _snapshot(root: Path) -> dict:
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
-    from hapticlog.record.recorder import record_demos, record_exploration
+    from hapticlog.record.demos import record_demos
+    from hapticlog.record.recorder import record_exploration
     from hapticlog.sponges import GRID
 
     t = tmp_path_factory.mktemp("out")

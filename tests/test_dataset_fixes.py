@@ -18,7 +18,8 @@ from hapticlog.cli import app
 from hapticlog.dataset.reader import HapticDataset
 from hapticlog.dataset.writer import write_dataset
 from hapticlog.errors import HapticlogError
-from hapticlog.record.recorder import record_demos, record_exploration
+from hapticlog.record.demos import record_demos
+from hapticlog.record.recorder import record_exploration
 from hapticlog.sponges import GRID, parse_sponges
 
 runner = CliRunner()

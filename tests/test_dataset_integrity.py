@@ -23,7 +23,8 @@ from hapticlog.dataset.repair import repair
 from hapticlog.dataset.writer import HapticDatasetWriter
 from hapticlog.errors import HapticlogError
 from hapticlog.mcap.write import episode_to_bag
-from hapticlog.record.recorder import record_demos, record_exploration
+from hapticlog.record.demos import record_demos
+from hapticlog.record.recorder import record_exploration
 from hapticlog.sponges import GRID
 
 runner = CliRunner()

@@ -89,7 +89,7 @@ def sim(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory):
-    from hapticlog.record.recorder import record_demos
+    from hapticlog.record.demos import record_demos
     from hapticlog.sponges import GRID
 
     root = tmp_path_factory.mktemp("demos") / "d"

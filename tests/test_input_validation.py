@@ -26,10 +26,10 @@ from typer.testing import CliRunner
 
 from hapticlog.cli import app
 from hapticlog.errors import HapticlogError
+from hapticlog.mcap.convert import convert_bag
 from hapticlog.mcap.messages import FRAME_NS, MAX_STAMP_NS
 from hapticlog.mcap.read import read_bag
 from hapticlog.mcap.resample import resample
-from hapticlog.mcap.convert import convert_bag
 from hapticlog.mcap.write import episode_to_bag
 
 runner = CliRunner()
@@ -186,7 +186,7 @@ def test_export_start_ns_in_exponent_notation_is_exact(one_demo_dataset, tmp_pat
 
 def test_record_demo_resume_after_an_interrupt_equals_an_unbroken_run(tmp_path):
     from hapticlog.dataset.reader import HapticDataset
-    from hapticlog.record.recorder import record_demos
+    from hapticlog.record.demos import record_demos
     from hapticlog.sponges import GRID
 
     two = [GRID["k1-f1"], GRID["k2-f2"]]

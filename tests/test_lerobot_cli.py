@@ -45,7 +45,7 @@ def lerobot(tool: str, *args: str, tmp: Path, check: bool = True) -> subprocess.
 def lerobot_demo(tmp_path_factory):
     """One demonstration on SPONGE recorded by lerobot-record with the demonstrator teleoperator,
     seeded as `hapticlog record demo --seed SEED` seeds its first episode."""
-    from hapticlog.record.recorder import demo_seed
+    from hapticlog.record.demos import demo_seed
 
     tmp = tmp_path_factory.mktemp("lerobot_record")
     root = tmp / "demos"
@@ -87,7 +87,7 @@ def test_lerobot_record_writes_hapticlogs_schema_and_demonstration(lerobot_demo,
 
     from hapticlog.dataset.reader import HapticDataset
     from hapticlog.episode import DEMO_FRAMES
-    from hapticlog.record.recorder import record_demos
+    from hapticlog.record.demos import record_demos
     from hapticlog.sponges import GRID
 
     ds = LeRobotDataset("local/demos", root=lerobot_demo)
@@ -169,7 +169,8 @@ STEPS = 40
 def step2_inputs(tmp_path_factory):
     """A step-1 encoder and a hapticlog demonstration dataset (4 training sponges, 1 held out)."""
     from hapticlog.dataset.reader import HapticDataset
-    from hapticlog.record.recorder import record_demos, record_exploration
+    from hapticlog.record.demos import record_demos
+    from hapticlog.record.recorder import record_exploration
     from hapticlog.sponges import GRID
     from hapticlog.train.api import pretrain
 

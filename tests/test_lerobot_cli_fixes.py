@@ -31,7 +31,7 @@ RECORD = [
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     """One lerobot-record demonstration of SPONGE, and `hapticlog record demo`'s of the same sponge and seed."""
-    from hapticlog.record.recorder import demo_seed, record_demos
+    from hapticlog.record.demos import demo_seed, record_demos
     from hapticlog.sponges import GRID
 
     tmp = tmp_path_factory.mktemp("lerobot_fixes")
@@ -104,7 +104,7 @@ def test_the_documented_resume_adds_the_next_sponge(recorded):
     from lerobot.datasets import LeRobotDataset
 
     from hapticlog.dataset.reader import HapticDataset
-    from hapticlog.record.recorder import demo_seed
+    from hapticlog.record.demos import demo_seed
 
     tmp, root, _ = recorded
     resumed = tmp / "resumed"

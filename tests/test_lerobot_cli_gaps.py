@@ -24,7 +24,8 @@ TRAIN = ["k1-f1", "k2-f2", "k3-f3", "k4-f1"]
 def policy(tmp_path_factory):
     """A haptic_lfd checkpoint written by `hapticlog train lfd` (few epochs: only its files matter)."""
     from hapticlog.dataset.reader import HapticDataset
-    from hapticlog.record.recorder import record_demos, record_exploration
+    from hapticlog.record.demos import record_demos
+    from hapticlog.record.recorder import record_exploration
     from hapticlog.sponges import GRID
     from hapticlog.train.api import pretrain, train_lfd
 

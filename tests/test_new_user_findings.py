@@ -6,7 +6,7 @@ import pytest
 from typer.testing import CliRunner
 
 from hapticlog.cli import app
-from hapticlog.record.recorder import record_demos
+from hapticlog.record.demos import record_demos
 from hapticlog.replay.safety import SafetyError, SafetyLimits
 from hapticlog.robots.sim.arm import IIWA_HARD_LIMITS
 from hapticlog.sponges import GRID

@@ -100,7 +100,7 @@ def test_a_training_seed_outside_torchs_range(exploration, tmp_path, monkeypatch
 
 
 def test_a_training_seed_outside_torchs_range_for_lfd(tmp_path, monkeypatch, capsys):
-    from hapticlog.record.recorder import record_demos
+    from hapticlog.record.demos import record_demos
     from hapticlog.sponges import GRID
 
     record_demos(tmp_path / "demo", [GRID["k1-f1"]], seed=0)

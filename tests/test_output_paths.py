@@ -18,7 +18,8 @@ def data(tmp_path_factory):
     """An exploration dataset (the one outputs are aimed into), a demo dataset and a bag of it."""
     from hapticlog.dataset.reader import HapticDataset
     from hapticlog.mcap.write import episode_to_bag
-    from hapticlog.record.recorder import record_demos, record_exploration
+    from hapticlog.record.demos import record_demos
+    from hapticlog.record.recorder import record_exploration
     from hapticlog.sponges import GRID
 
     t = tmp_path_factory.mktemp("outputs")

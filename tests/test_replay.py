@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 from hapticlog.cli import app
 from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, WIPE_FRAMES
 from hapticlog.errors import HapticlogError
-from hapticlog.record.recorder import record_demos
+from hapticlog.record.demos import record_demos
 from hapticlog.replay.player import find_reference, replay_dataset, replay_metrics, replay_motion
 from hapticlog.replay.safety import SafetyError, SafetyLimits, check_trajectory
 from hapticlog.sponges import GRID

@@ -20,7 +20,7 @@ from hapticlog.dataset.reader import HapticDataset
 from hapticlog.dataset.writer import HapticDatasetWriter
 from hapticlog.episode import Episode
 from hapticlog.errors import HapticlogError
-from hapticlog.record.recorder import record_demos
+from hapticlog.record.demos import record_demos
 from hapticlog.replay.player import replay_dataset, replay_motion
 from hapticlog.replay.safety import SafetyError, SafetyLimits
 from hapticlog.robots.pybullet_iiwa import PyBulletIiwa

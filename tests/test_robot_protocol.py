@@ -49,7 +49,7 @@ def test_hapticlogs_robots_state_what_they_provide():
 
 
 def test_a_robot_without_kinaesthetic_mode_is_refused_before_anything_is_written(tmp_path):
-    from hapticlog.record.recorder import record_demos
+    from hapticlog.record.demos import record_demos
     from hapticlog.sponges import GRID
 
     arm = PositionOnlyArm()

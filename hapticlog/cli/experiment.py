@@ -70,7 +70,7 @@ def experiment(
     """The pre-registered study (docs/preregistration.md): pre-train in simulation, demonstrate and
     test on the lab bench, every model and control, R replicates, verdict by the written rule.
     Prints its plan and estimated time first; an interrupted run continues where it stopped."""
-    from hapticlog.record.recorder import check_workers
+    from hapticlog.record.workers import check_workers
 
     check_workers(workers)
     if docs is not None:
@@ -205,7 +205,7 @@ def demo(
     results table and a Rerun recording of the force profiles."""
     import numpy as np
 
-    from hapticlog.record.recorder import check_workers
+    from hapticlog.record.workers import check_workers
     from hapticlog.study.cells import CELLS
     from hapticlog.study.lab_report import demo_md
     from hapticlog.study.runner import run_cell

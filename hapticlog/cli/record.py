@@ -177,7 +177,7 @@ def demo(
     rrd: RrdOpt = None,
 ) -> None:
     """Record, per sponge, an exploration then a 20 s kinaesthetic wiping demonstration (2400 frames)."""
-    from hapticlog.record.recorder import record_demos
+    from hapticlog.record.demos import record_demos
     from hapticlog.robots.factory import make_robot_from_spec
     from hapticlog.robots.options import parse_options
     from hapticlog.sponges import parse_sponges

@@ -65,7 +65,7 @@ class ExperimentConfig:
     progress: bool = dataclasses.field(default_factory=lambda: sys.stderr.isatty())  # bars only on a terminal
 
     def __post_init__(self) -> None:
-        from hapticlog.record.recorder import check_workers
+        from hapticlog.record.workers import check_workers
 
         self.out = Path(self.out)
         check_workers(self.workers)

@@ -81,7 +81,7 @@ def _ensure_exploration(root: Path, episodes: int, seed: int, workers: int, *, m
 def _ensure_demos(root: Path, seed: int):
     from hapticlog.dataset.files import HAPTICLOG_META
     from hapticlog.dataset.reader import HapticDataset
-    from hapticlog.record.recorder import record_demos
+    from hapticlog.record.demos import record_demos
 
     if not (root / HAPTICLOG_META).exists():
         record_demos(root, list(GRID.values()), seed)
