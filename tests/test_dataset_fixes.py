@@ -188,7 +188,7 @@ def _static_tool_bag(path, force_world, tilt_deg: float, lever: float):
 
 
 def test_imported_torque_is_about_the_sensor_origin_like_the_sims(tmp_path):
-    from hapticlog.robots.sim.scene import SPONGE_SIZE
+    from hapticlog.robots.sim.model import SPONGE_SIZE
 
     force = (-3.0, 1.0, 12.0)  # friction against +x sliding plus a press, at the sponge face
     bag, tau_sensor = _static_tool_bag(tmp_path / "bag", force, tilt_deg=20.0, lever=SPONGE_SIZE[2])

@@ -152,11 +152,12 @@ def test_declared_iiwa_limits_are_below_what_its_joints_allow_anywhere_in_the_bo
     import pybullet as p
 
     from hapticlog.robots.sim.arm import IIWA_HARD_LIMITS, IIWA_JOINT_ACCELERATION_RAD_S2, IIWA_JOINT_SPEED_DEG_S
-    from hapticlog.robots.sim.scene import DOWN, N_ARM_JOINTS, TCP_LINK, WipingScene
+    from hapticlog.robots.sim.model import N_ARM_JOINTS, TCP_LINK, load_robot
+    from hapticlog.robots.sim.scene import DOWN
 
     c = p.connect(p.DIRECT)
     try:
-        arm = WipingScene._load_robot(c)
+        arm = load_robot(c)
         limits = SafetyLimits.for_table(0.2)
         speed_bounds, acc_bounds = [], []
         w, a = np.deg2rad(IIWA_JOINT_SPEED_DEG_S), np.asarray(IIWA_JOINT_ACCELERATION_RAD_S2)

@@ -109,7 +109,7 @@ def record_demos(
     try:
         simulated = is_simulated(robot)
         if simulated:
-            from hapticlog.robots.sim.scene import SPONGE_SIZE
+            from hapticlog.robots.sim.model import SPONGE_SIZE
 
             obs = robot.get_observation()  # the hand takes the arm where the exploration leaves it
             check_wipe(config, (obs["x"], obs["y"]), (SPONGE_SIZE[0] / 2, SPONGE_SIZE[1] / 2))

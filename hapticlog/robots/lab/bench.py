@@ -30,7 +30,7 @@ TILT_MAX = math.radians(2.0)
 FRICTION_LOG_STD = 0.10
 FRICTION_CLIP = 3.0
 APPROACH_CLEARANCE = 0.006  # m above the nominal table: the face's start height
-FACE_SIZE = (0.10, 0.07)  # m, the sponge's contact face (hapticlog.robots.sim.scene.SPONGE_SIZE)
+FACE_SIZE = (0.10, 0.07)  # m, the sponge's contact face (hapticlog.robots.sim.model.SPONGE_SIZE)
 FACE_GRID = (5, 4)  # contact points over the face, cell centres
 
 

@@ -29,7 +29,8 @@ from hapticlog.robots.lab import bench
 from hapticlog.robots.lab.material import ContactModel, LabSponge
 from hapticlog.robots.lab.sensor import SAMPLE_HZ, FTSensor, coupling_matrix, sensor_spec
 from hapticlog.robots.sim.bullet import pybullet as p  # without its banner
-from hapticlog.robots.sim.scene import FT_JOINT, SPONGE_SIZE, WipingScene
+from hapticlog.robots.sim.model import FT_JOINT, SPONGE_SIZE
+from hapticlog.robots.sim.scene import WipingScene
 from hapticlog.sponges import Sponge
 from hapticlog.workspace import DEFAULT_TABLE_HEIGHT
 

@@ -4,19 +4,11 @@ Pure pybullet + numpy (no torch, no lerobot): worker processes import it. See do
 
 Geometry (world frame, metres; +z up, the table normal):
 
-* KUKA iiwa 7-DoF (`kuka_iiwa/model.urdf` from pybullet_data), fixed base at the origin.
+* KUKA iiwa 7-DoF with the F/T sensor joint `ft_sensor` on the flange, the sponge (a 0.10 x 0.07 x
+  0.04 m box of 0.05 kg) below it and the `tcp` link at the centre of its contact face
+  (hapticlog.robots.sim.model: the extended URDF), fixed base at the origin.
 * Table: a static box, top face at `table_height` (default 0.20 m), spanning x in [0.30, 0.90],
   y in [-0.40, 0.40].
-* The URDF is extended at load time (written to a temporary file, meshes pointed at pybullet_data)
-  with two links on the flange, 0.045 m beyond `lbr_iiwa_link_7` (the flange face):
-  - `sponge`: a 0.10 x 0.07 x 0.04 m box of 0.05 kg, attached by the fixed joint `ft_sensor`
-    whose frame is the flange face. `enableJointForceTorqueSensor` on that joint is the 6-axis
-    F/T sensor, mounted between flange and sponge as on the real arm.
-  - `tcp`: a massless-in-effect marker link at the centre of the sponge's bottom (contact) face;
-    it is the end-effector point for IK and for the measured position.
-  A URDF link rather than a `createConstraint` was chosen because a fixed URDF joint is part of the
-  Featherstone multibody (exact, no constraint drift, no extra solver row to tune) and its reaction
-  wrench is what `enableJointForceTorqueSensor` reports.
 * Only the sponge collides (arm links and base have their collision masks cleared), so the arm can
   never touch the table and collision detection costs one box-box pair.
 
@@ -40,22 +32,17 @@ of 100, >= 300; default 300, i.e. 3 substeps per period).
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 
 import numpy as np
-import pybullet_data
 
 from hapticlog.episode import FPS
 from hapticlog.robots.display import require_display
 from hapticlog.robots.sim.bullet import pybullet as p  # without its banner
+from hapticlog.robots.sim.model import FT_JOINT, N_ARM_JOINTS, SPONGE_SIZE, TCP_LINK, load_robot
 from hapticlog.workspace import DEFAULT_TABLE_HEIGHT, TABLE_CENTRE_XY, TABLE_HALF_EXTENTS, check_table_height
 
 CONTROL_HZ = FPS
 DEFAULT_PHYSICS_HZ = 300
-SPONGE_SIZE = (0.10, 0.07, 0.04)
-SPONGE_MASS = 0.05
-FLANGE_OFFSET = 0.045  # lbr_iiwa_link_7 frame to flange face, along the link's z axis
 HOME_XY = (0.55, 0.0)
 HOME_CLEARANCE = 0.003  # sponge bottom above the table at home, m
 DAMPING_RATIO = 1.0
@@ -71,10 +58,6 @@ SOLVER_RESIDUAL = 1e-4  # early exit of the solver; same friction accuracy as 1e
 POSITION_GAIN = 0.1  # PyBullet POSITION_CONTROL positionGain (its default; 0.3-1 fights friction rows)
 IK_ITERATIONS = 5
 IK_CACHE_SIZE = 200_000
-
-N_ARM_JOINTS = 7
-FT_JOINT = 7  # index of the `ft_sensor` joint (= sponge link index)
-TCP_LINK = 8
 DOWN = p.getQuaternionFromEuler([math.pi, 0.0, 0.0])  # sponge face pointing at the table
 _ARM_JOINTS = list(range(N_ARM_JOINTS))
 _HOME_SEED = (0.0, 0.5, 0.0, -1.6, 0.0, 1.0, 0.0)
@@ -89,38 +72,6 @@ def check_gui() -> None:
 def contact_damping(stiffness: float) -> float:
     """PyBullet contactDamping (N s/m per contact point) used for a given contact stiffness."""
     return 2.0 * DAMPING_RATIO * math.sqrt(stiffness * DAMPING_REF_MASS)
-
-
-def _robot_urdf() -> str:
-    data = pybullet_data.getDataPath()
-    with open(os.path.join(data, "kuka_iiwa", "model.urdf")) as f:
-        src = f.read()
-    # The arm's collision meshes stay (masked out below): PyBullet derives link inertia from them
-    # unless URDF_USE_INERTIA_FROM_FILE is set, and the servo/friction behaviour here is tuned on it.
-    src = src.replace('filename="meshes/', f'filename="{os.path.join(data, "kuka_iiwa", "meshes")}/')
-    sx, sy, sz = SPONGE_SIZE
-    m = SPONGE_MASS
-    ixx, iyy, izz = m * (sy**2 + sz**2) / 12, m * (sx**2 + sz**2) / 12, m * (sx**2 + sy**2) / 12
-    extra = f"""
-  <joint name="ft_sensor" type="fixed">
-    <parent link="lbr_iiwa_link_7"/><child link="sponge"/>
-    <origin xyz="0 0 {FLANGE_OFFSET}" rpy="0 0 0"/>
-  </joint>
-  <link name="sponge">
-    <inertial><origin xyz="0 0 {sz / 2}"/><mass value="{m}"/>
-      <inertia ixx="{ixx}" iyy="{iyy}" izz="{izz}" ixy="0" ixz="0" iyz="0"/></inertial>
-    <collision><origin xyz="0 0 {sz / 2}"/><geometry><box size="{sx} {sy} {sz}"/></geometry></collision>
-    <visual><origin xyz="0 0 {sz / 2}"/><geometry><box size="{sx} {sy} {sz}"/></geometry>
-      <material name="sponge_yellow"><color rgba="0.95 0.85 0.2 1"/></material></visual>
-  </link>
-  <joint name="tcp_joint" type="fixed">
-    <parent link="sponge"/><child link="tcp"/><origin xyz="0 0 {sz}" rpy="0 0 0"/>
-  </joint>
-  <link name="tcp">
-    <inertial><mass value="0.001"/><inertia ixx="1e-8" iyy="1e-8" izz="1e-8" ixy="0" ixz="0" iyz="0"/></inertial>
-  </link>
-</robot>"""
-    return src.replace("</robot>", extra)
 
 
 class WipingScene:
@@ -158,7 +109,7 @@ class WipingScene:
             physicsClientId=c,
         )
         self._iterations = SOLVER_ITERATIONS
-        self.robot = self._load_robot(c)
+        self.robot = load_robot(c)
         th = self.table_height
         hx, hy = TABLE_HALF_EXTENTS
         col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[hx, hy, th / 2], physicsClientId=c)
@@ -187,22 +138,12 @@ class WipingScene:
         # those are the loaded, deflected ones, and the error drifted the sponge sideways by ~1 mm,
         # which a sticking high-friction contact turns into tens of newtons).
         self._ik_client = p.connect(p.DIRECT)
-        self._ik_robot = self._load_robot(self._ik_client)
+        self._ik_robot = load_robot(self._ik_client)
         self._clear_ik_cache()
         self._tare = np.zeros(6)
         self._com_offset = np.array([0.0, 0.0, SPONGE_SIZE[2] / 2])  # sponge COM in the sensor frame
         self._target = self.home_position.copy()
         self.reset_to_home()
-
-    @staticmethod
-    def _load_robot(client: int) -> int:
-        fd, path = tempfile.mkstemp(suffix=".urdf", prefix="hapticlog_iiwa_")
-        try:
-            with os.fdopen(fd, "w") as f:
-                f.write(_robot_urdf())
-            return p.loadURDF(path, useFixedBase=True, physicsClientId=client)
-        finally:
-            os.unlink(path)
 
     def _set_ik_seed(self, q) -> None:
         p.resetJointStatesMultiDof(
