@@ -1,35 +1,15 @@
-"""Tables (tables.md) and figures (PNG) of the pre-registered study, from results.json's content
-and the first replicate's profiles (replicates/r00_profiles.npz)."""
+"""The pre-registered study's report: its tables (tables.md) from results.json's content, and
+`write_all`, which writes them and the figures (hapticlog.study.lab_figures)."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from hapticlog.study.config import PAPER_FORCE_RMSE
-
-UNITS = {"force_rmse": "N", "z_rmse": "mm", "xyz_rmse": "mm"}
-TITLES = {"force_rmse": "normal-force RMSE", "z_rmse": "z-motion RMSE", "xyz_rmse": "xyz-motion RMSE"}
-
-
-def _models(results: dict) -> list[str]:
-    from hapticlog.study.cells import Cell
-
-    fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in results["cell"].items()}
-    cell = Cell(**fields)
-    return [m for m in cell.models() if m in results["summary"]]
-
-
-def _model_order(name: str) -> tuple[str, int]:
-    """pretrained_10 < pretrained_30 < ... < pretrained_1000: by the number when a name ends in one."""
-    stem, _, tail = name.rpartition("_")
-    return (stem, int(tail)) if stem and tail.isdigit() else (name, 0)
-
-
-def _registration(results: dict) -> int:
-    return int(results["cell"].get("registration", 1))
+from hapticlog.study.lab_figures import write_figures
+from hapticlog.study.lab_results import TITLES, UNITS, cell_models, model_order, registration
 
 
 def _fmt(x: float, spec: str = "+.2f") -> str:
@@ -39,11 +19,11 @@ def _fmt(x: float, spec: str = "+.2f") -> str:
 def rule2_md(results: dict) -> list[str]:
     """Registration 2's analysis (docs/preregistration2.md): the positive control, failures, verdicts."""
     r2 = results["rule2"]
-    models = _models(results)
+    models = cell_models(results)
     splits = results["cell"]["splits"]
     m_max = f"pretrained_{max(results['cell']['m_values'])}"
     g = r2["positive_control"]["gate"]
-    primary = _registration(results) == 2
+    primary = registration(results) == 2
     lines = [
         f"## Registration 2's rule{' (the verdict of this cell)' if primary else ' (for comparison; not this cell' + chr(39) + 's verdict)'}",
         "",
@@ -158,7 +138,7 @@ def demo_md(results: dict) -> str:
 
 
 def tables_md(results: dict) -> str:
-    models = _models(results)
+    models = cell_models(results)
     s = results["summary"]
     R, planned = results["replicates"], results["cell"]["replicates"]
     counted = f"{R} of {planned} replicates" if planned >= R else f"{R} replicates; the design asks for {planned}"
@@ -168,7 +148,7 @@ def tables_md(results: dict) -> str:
             f"**Provisional**: {R} of the {planned} replicates the design asks for (pre-registration, Amendment 1).",
             "",
         ]
-    if "rule2" in results and _registration(results) == 2:
+    if "rule2" in results and registration(results) == 2:
         lines += [
             *rule2_md(results),
             "## Registration 1's rule (failures imputed at the split's worst value), for comparison",
@@ -235,169 +215,17 @@ def tables_md(results: dict) -> str:
         "| --- | --- | --- |",
     ]
     per = results["probe_r2_per_replicate"]
-    for name in sorted(per[0], key=_model_order):
+    for name in sorted(per[0], key=model_order):
         vals = np.array([rec[name] for rec in per if name in rec])
         lines.append(f"| {name} | {vals[:, 0].mean():.3f} | {vals[:, 1].mean():.3f} |")
-    if "rule2" in results and _registration(results) != 2:
+    if "rule2" in results and registration(results) != 2:
         lines += ["", *rule2_md(results)]
     return "\n".join(lines) + "\n"
 
 
 def write_all(results: dict, out: Path, replicates_dir: Path) -> None:
-    import matplotlib
+    import matplotlib  # inside the function for start-up time, as in hapticlog.study.lab_figures
 
     matplotlib.use("Agg")
     (out / "tables.md").write_text(tables_md(results))
-    _endpoints_png(results, out / "endpoints.png")
-    _trend_png(results, out / "m_trend.png")
-    _failures_png(results, out / "failures.png")
-    _probe_png(results, out / "probe_r2.png")
-    profiles = replicates_dir / "r00_profiles.npz"
-    if profiles.is_file():
-        with np.load(profiles) as npz:
-            data = {k: npz[k] for k in npz.files}
-        _profiles_png(results, data, out / "force_profiles.png")
-        _tsne_png(results, data, out / "latent_tsne.png")
-
-
-def _endpoints_png(results: dict, path: Path) -> None:
-    import matplotlib.pyplot as plt
-
-    models = _models(results)
-    rule2 = "rule2" in results and _registration(results) == 2
-    s = results["rule2"]["summary"] if rule2 else results["summary"]
-    splits = results["cell"]["splits"]
-    fig, axes = plt.subplots(2, len(splits), figsize=(4.5 * len(splits), 8), sharey=True, squeeze=False)
-    for row, e in enumerate(("force_rmse", "z_rmse")):
-        for col, split in enumerate(splits):
-            ax = axes[row, col]
-            mean = np.array([s[m][split][e]["mean"] for m in models], dtype=float)
-            lo = np.nan_to_num(mean - np.array([s[m][split][e]["ci"][0] for m in models], dtype=float))
-            hi = np.nan_to_num(np.array([s[m][split][e]["ci"][1] for m in models], dtype=float) - mean)
-            mean = np.nan_to_num(mean)  # no completed playback: no bar (its failures are in failures.png)
-            y = np.arange(len(models))
-            colors = ["C3" if s[m][split]["failure_rate"] > 0 else "C0" for m in models]
-            ax.barh(y, mean, xerr=[lo, hi], color=colors, alpha=0.8)
-            if e == "force_rmse" and split in PAPER_FORCE_RMSE:
-                ax.axvline(PAPER_FORCE_RMSE[split][0][0], color="k", ls="--", lw=1, label="paper baseline")
-                ax.axvline(PAPER_FORCE_RMSE[split][1][0], color="g", ls="--", lw=1, label="paper pre-trained")
-            ax.set_yticks(y, models)
-            ax.set_title(f"{split}\n{TITLES[e]} ({UNITS[e]})", fontsize=9)
-    axes[0, 0].legend(fontsize=7)
-    fig.suptitle(
-        f"{results['cell']['name']}: mean over {results['replicates']} replicates, 95% bootstrap CI; red: some playbacks failed "
-        + ("(completed playbacks only)" if rule2 else "(imputed worst)")
-    )
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
-def _trend_png(results: dict, path: Path) -> None:
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    s = results["summary"]
-    for ax, e in zip(axes, ("force_rmse", "z_rmse"), strict=True):
-        t = results["h4_trend"][e]
-        ax.plot(t["m_values"], t["mean_by_m"], "o-", label="pre-trained (mean of splits)")
-        base = np.mean([s["baseline"][sp][e]["mean"] for sp in results["cell"]["splits"]])
-        ax.axhline(base, color="C3", ls="--", label="baseline")
-        ax.set_xscale("log")
-        ax.set_xlabel("M (sim explorations for step 1)")
-        ax.set_ylabel(f"{TITLES[e]} ({UNITS[e]})")
-        ax.set_title(f"slope {t['mean']:+.2f} [{t['ci'][0]:+.2f}, {t['ci'][1]:+.2f}] per decade")
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
-def _failures_png(results: dict, path: Path) -> None:
-    import matplotlib.pyplot as plt
-
-    models = _models(results)
-    splits = results["cell"]["splits"]
-    rate = np.array([[results["summary"][m][sp]["failure_rate"] for sp in splits] for m in models])
-    fig, ax = plt.subplots(figsize=(8, 0.4 * len(models) + 1.5))
-    im = ax.imshow(rate, vmin=0, vmax=1, cmap="Reds", aspect="auto")
-    ax.set_xticks(range(len(splits)), [s.replace("_", "\n") for s in splits], fontsize=8)
-    ax.set_yticks(range(len(models)), models)
-    for i in range(rate.shape[0]):
-        for j in range(rate.shape[1]):
-            ax.text(j, i, f"{rate[i, j]:.2f}", ha="center", va="center", fontsize=7)
-    fig.colorbar(im, label="failure rate (refused or stopped playbacks, diverged trainings)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
-def _probe_png(results: dict, path: Path) -> None:
-    import matplotlib.pyplot as plt
-
-    per = results["probe_r2_per_replicate"]
-    names = sorted(per[0], key=_model_order)
-    fig, ax = plt.subplots(figsize=(10, 4))
-    for j, target in enumerate(("log k", "log mu")):
-        vals = [np.mean([rec[n][j] for rec in per if n in rec]) for n in names]
-        ax.bar(np.arange(len(names)) + 0.4 * j, vals, width=0.4, label=target)
-    ax.set_xticks(np.arange(len(names)) + 0.2, names, rotation=30, ha="right", fontsize=8)
-    ax.set_ylabel("5-fold CV R^2 (lab explorations)")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
-def _profiles_png(results: dict, data: dict, path: Path) -> None:
-    import matplotlib.pyplot as plt
-
-    m_max = f"pretrained_{max(results['cell']['m_values'])}"
-    splits = results["cell"]["splits"]
-    fig, axes = plt.subplots(len(splits), 1, figsize=(11, 3 * len(splits)), sharex=True, squeeze=False)
-    for ax, split in zip(axes[:, 0], splits, strict=True):
-        keys = [k for k in data if k.startswith(f"{split}/")]
-        sponge = keys[0].split("/")[-1] if keys else "?"
-        for model, style in (
-            ("reference", "k-"),
-            ("demonstration", "k:"),
-            (m_max, "C0-"),
-            ("baseline", "C3-"),
-            ("mean_demo", "C2-"),
-        ):
-            key = f"{split}/{model}/{sponge}"
-            if key in data:
-                ax.plot(np.arange(len(data[key])) / 100, data[key], style, lw=1, label=model)
-        ax.set_title(f"{split}: sponge {sponge} (replicate 0)", fontsize=9)
-        ax.set_ylabel("fz (N)")
-        ax.legend(fontsize=7, ncol=5)
-    axes[-1, 0].set_xlabel("wipe time (s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
-def _tsne_png(results: dict, data: dict, path: Path) -> None:
-    import matplotlib.pyplot as plt
-    from sklearn.manifold import TSNE
-
-    labels = data["labels"]
-    m_max = f"pretrained_{max(results['cell']['m_values'])}"
-    names = [n for n in (m_max, "baseline", "random_encoder", "pca5") if f"latent/{n}" in data]
-    fig, axes = plt.subplots(2, len(names), figsize=(4 * len(names), 7.5), squeeze=False)
-    for col, name in enumerate(names):
-        z = data[f"latent/{name}"]
-        emb = TSNE(2, perplexity=min(30.0, (len(z) - 1) / 3), random_state=0, init="pca").fit_transform(z)
-        for row, (j, label) in enumerate(((0, "log k"), (1, "log mu"))):
-            ax = axes[row, col]
-            sc = ax.scatter(emb[:, 0], emb[:, 1], c=labels[:, j], s=8, cmap="viridis")
-            ax.scatter(emb[:12, 0], emb[:12, 1], facecolors="none", edgecolors="r", s=40, label="grid sponges")
-            ax.set_title(f"{name}: colour {label}", fontsize=9)
-            ax.set_xticks([])
-            ax.set_yticks([])
-            fig.colorbar(sc, ax=ax)
-    axes[0, 0].legend(fontsize=7)
-    fig.suptitle("t-SNE of lab explorations' latent means (replicate 0)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    write_figures(results, out, replicates_dir)
