@@ -16,14 +16,8 @@ from .configuration_haptic_lfd import (
     architecture_fields,
 )
 from .modeling_haptic_lfd import HapticLfdPolicy, LatentNoise, check_checkpoint_type
-from .processor_haptic_lfd import (
-    check_exploration,
-    check_motion,
-    compute_stats,
-    design_butterworth,
-    filter_wrench,
-    make_haptic_lfd_pre_post_processors,
-)
+from .preprocessing_haptic_lfd import check_exploration, check_motion, compute_stats, design_butterworth, filter_wrench
+from .processor_haptic_lfd import make_haptic_lfd_pre_post_processors
 
 __all__ = [
     "ACTION_KEY",

@@ -31,7 +31,8 @@ from typing import Any
 import numpy as np
 
 from .configuration_haptic_lfd import ACTION_KEY, FORCE_KEY, HapticLfdConfig, HapticLfdError
-from .processor_haptic_lfd import MIN_STAT_SPAN, RENAME_STEP, make_haptic_lfd_pre_post_processors
+from .preprocessing_haptic_lfd import MIN_STAT_SPAN
+from .processor_haptic_lfd import RENAME_STEP, make_haptic_lfd_pre_post_processors
 
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"  # lerobot.utils.constants.SAFETENSORS_SINGLE_FILE
