@@ -1,6 +1,7 @@
 """A Franka Research 3 arm driven through franky (libfranka's Python client), registered as the LeRobot
 robot type `franka_fr3` (docs/robots.md): the driver, with its guiding mode. Its configuration and
-validation are in config_franka_fr3, franky's exceptions translated to ArmFault in faults.
+validation are in config_franka_fr3, franky's exceptions translated to ArmFault in faults, the
+frames between franky's end effector, the sponge face and a wrist sensor in frames.
 
 What hapticlog needs of an arm (hapticlog.robots.protocol) over libfranka's own network protocol, so the
 driver is tested against `franky-sim` (a MuJoCo server speaking that protocol on loopback) exactly as it
@@ -50,15 +51,13 @@ from hapticlog.errors import HapticlogError
 from hapticlog.limits import UNDECLARED_HARD_LIMITS
 from hapticlog.robots.franka_fr3.config_franka_fr3 import JOINT_TORQUE_LIMITS, REFLEX_MARGIN, FrankaFR3Config
 from hapticlog.robots.franka_fr3.faults import ArmFault, FrankyFaults, check_reachable, is_connection_loss, one_line
+from hapticlog.robots.franka_fr3.frames import ee_pose, face_position, sensor_to_base
 from hapticlog.robots.netft import NetFT, parse_address
 from hapticlog.robots.protocol import OBSERVATION_NAMES, ArmFeatures, NeedsNoCalibration, action_xyz
 
 _POS = POSITION_NAMES
 _OBS = OBSERVATION_NAMES
 PERIOD = 0.01  # s, hapticlog's control period (100 Hz)
-# The face-down orientation: 180 degrees about x (franky's quaternions are x, y, z, w), the pose
-# franky-sim's FR3 starts in, with the hand's z axis pointing at the table.
-FACE_DOWN = (1.0, 0.0, 0.0, 0.0)
 SETTLED_JOINT_SPEED = 1e-3  # rad/s: the arm is at rest after the move home
 SETTLE_TIMEOUT = 3.0  # s
 SIM_CLOCK_STALL = 1.0  # s of wall time a simulator's clock may stand still before a command goes anyway
@@ -166,7 +165,7 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         wrench = self._wrench(state, pose.quaternion) - self._tare
         if self._tracker is not None and not self._arm.is_in_control:
             self._raise_fault()
-        face = self._face(np.asarray(pose.translation, dtype=float), pose.quaternion)
+        face = face_position(np.asarray(pose.translation, dtype=float), pose.quaternion, self.config.tool_offset)
         return dict(zip(_OBS, [*face.tolist(), *wrench.tolist()], strict=True))
 
     def send_action(self, action: dict[str, float]) -> dict[str, float]:
@@ -280,17 +279,11 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
 
             raise DeviceNotConnectedError(f"{self} is not connected. Run `.connect()` first.")
 
-    def _face(self, ee_translation: np.ndarray, quaternion) -> np.ndarray:
-        # the end-effector frame's z axis in the base frame, times the offset to the sponge face
-        return ee_translation + self.config.tool_offset * _rotation(quaternion)[:, 2]
-
     def _wrench(self, state, quaternion) -> np.ndarray:
         """Untared, world-aligned wrench on the sponge: the wrist sensor's, or libfranka's estimate."""
         if self._ft is None:
             return 0.0 - np.asarray(state.O_F_ext_hat_K, dtype=float)  # 0.0 -: no -0.0
-        yaw = math.radians(self.config.ft_yaw_deg)
-        sensor_to_ee = np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0, 0, 1]])
-        rotation = _rotation(quaternion) @ sensor_to_ee
+        rotation = sensor_to_base(quaternion, self.config.ft_yaw_deg)
         reading = self._ft.read()
         return np.concatenate([rotation @ reading[:3], rotation @ reading[3:]])
 
@@ -300,10 +293,7 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
             sensor.stop()
 
     def _ee_pose(self, face: np.ndarray):
-        import franky
-
-        down = np.array([0.0, 0.0, -1.0])  # FACE_DOWN's z axis
-        return franky.Affine((face - self.config.tool_offset * down).tolist(), list(FACE_DOWN))
+        return ee_pose(face, self.config.tool_offset)
 
     def _measured_face(self) -> np.ndarray:
         return np.array([self.get_observation()[k] for k in _POS])
@@ -391,10 +381,3 @@ def _release(arm) -> None:
     if sys.getrefcount(arm) > 2:  # this function's argument and getrefcount's own
         del arm
         gc.collect()
-
-
-def _rotation(quaternion) -> np.ndarray:
-    """The rotation matrix of a unit quaternion in franky's order (x, y, z, w: scipy's too)."""
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_quat(np.asarray(quaternion, dtype=float)).as_matrix()
