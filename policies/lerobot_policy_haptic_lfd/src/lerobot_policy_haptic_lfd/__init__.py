@@ -5,7 +5,7 @@ Importing this package registers the config (`haptic_lfd`) with PreTrainedConfig
 processor steps with ProcessorStepRegistry; LeRobot's register_third_party_plugins() imports it.
 """
 
-from .checkpoint_haptic_lfd import ALLOWED_STEPS, load_checkpoint, load_processors, read_config
+from .checkpoint_haptic_lfd import read_config
 from .configuration_haptic_lfd import (
     ACTION_KEY,
     ARCHITECTURE_PRESETS,
@@ -15,9 +15,9 @@ from .configuration_haptic_lfd import (
     HapticLfdError,
     architecture_fields,
 )
-from .modeling_haptic_lfd import HapticLfdPolicy, LatentNoise, check_checkpoint_type
+from .modeling_haptic_lfd import HapticLfdPolicy, LatentNoise, check_checkpoint_type, load_checkpoint
 from .preprocessing_haptic_lfd import check_exploration, check_motion, compute_stats, design_butterworth, filter_wrench
-from .processor_haptic_lfd import make_haptic_lfd_pre_post_processors
+from .processor_haptic_lfd import ALLOWED_STEPS, load_processors, make_haptic_lfd_pre_post_processors
 
 __all__ = [
     "ACTION_KEY",

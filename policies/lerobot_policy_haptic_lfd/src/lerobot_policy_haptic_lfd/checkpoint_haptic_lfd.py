@@ -1,18 +1,20 @@
-"""What a haptic_lfd checkpoint folder must hold, verified before anything in it is used.
+"""Reading a haptic_lfd checkpoint folder's files, each checked before anything in it is used: the
+leaf the policy (modeling_haptic_lfd) and its processors (processor_haptic_lfd) load through.
 
 Loading never runs code from the folder: LeRobot's DataProcessorPipeline.from_pretrained imports
 and calls whatever `class` a processor JSON names, so the processor files are never given to it.
 Instead the pipelines are rebuilt from the (checked) config.json with this plugin's own factory,
 the processor JSON must equal what that factory would have written (so only the allow-listed steps
-below can appear), and only the statistics are read from the folder, through safetensors.
-Weights are read through safetensors only after their names, shapes and dtypes match config.json
-(so a tampered size cannot allocate more than the file holds). Every file read must be the folder's
-own: a symlink resolving outside the folder is refused. Every defect is one HapticLfdError.
+can appear: processor_haptic_lfd.load_processors), and only the statistics are read from the
+folder, through safetensors. Weights are read through safetensors only after their names, shapes
+and dtypes match config.json (so a tampered size cannot allocate more than the file holds). Every
+file read must be the folder's own: a symlink resolving outside the folder is refused. Every
+defect is one HapticLfdError.
 
-    read_config(path) -> HapticLfdConfig
-    check_weights(path, config)
-    load_processors(path, config) -> (preprocessor, postprocessor)
-    load_checkpoint(path) -> (policy, preprocessor, postprocessor)
+    read_config(path) -> HapticLfdConfig                   (here)
+    check_weights(path, want)                              (here; want from modeling_haptic_lfd)
+    load_processors(path, config) -> (pre, post)           (processor_haptic_lfd)
+    load_checkpoint(path) -> (policy, pre, post)           (modeling_haptic_lfd)
 
 LeRobot's own make_pre_post_processors(config, pretrained_path=...) still trusts the JSON: load a
 haptic_lfd checkpoint you did not write yourself with load_checkpoint.
@@ -28,26 +30,22 @@ import typing
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+import draccus
+import torch
+from lerobot.configs.types import FeatureType, PolicyFeature
+from safetensors import SafetensorError, safe_open
+from safetensors.torch import load
 
 from .configuration_haptic_lfd import ACTION_KEY, FORCE_KEY, HapticLfdConfig, HapticLfdError
-from .preprocessing_haptic_lfd import MIN_STAT_SPAN
-from .processor_haptic_lfd import RENAME_STEP, make_haptic_lfd_pre_post_processors
 
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"  # lerobot.utils.constants.SAFETENSORS_SINGLE_FILE
 PROCESSOR_FILES = ("policy_preprocessor.json", "policy_postprocessor.json")
-# The only processor steps a haptic_lfd checkpoint may name (registry names; never a `class`).
-# LeRobot's rename step is data only (a str -> str map) and must equal the factory's: empty.
-ALLOWED_STEPS = frozenset(
-    {"haptic_lfd_exploration_filter", "haptic_lfd_minmax", "haptic_lfd_motion_unscale", "device_processor", RENAME_STEP}
-)
-_STAT_KEYS = ("force_min", "force_max", "action_min", "action_max")
 # Fields a checkpoint written before they existed lacks; their defaults apply.
 _FIELDS_ADDED_LATER = frozenset({"pretrained_encoder", "architecture", "hidden_dim", "motion_decoder"})
 
 
-def _own_file(path: Path) -> Path:
+def own_file(path: Path) -> Path:
     """`path`, a file of the checkpoint folder `path.parent`, unless it resolves outside that folder
     (a symlink to another file on the machine): a checkpoint is what its folder holds, and a link
     out would make loading read, as weights or statistics, whatever it points at."""
@@ -60,8 +58,8 @@ def _own_file(path: Path) -> Path:
     return path
 
 
-def _read_json(path: Path) -> Any:
-    _own_file(path)
+def read_json(path: Path) -> Any:
+    own_file(path)
     if not path.is_file():
         raise HapticLfdError(f"checkpoint {path.parent} has no {path.name}")
     try:
@@ -75,9 +73,9 @@ def check_checkpoint_type(path: str | Path) -> None:
     path = Path(path)
     if not path.is_dir():
         raise HapticLfdError(f"{path} is not a policy checkpoint folder")
-    if not _own_file(path / CONFIG_FILE).is_file():
+    if not own_file(path / CONFIG_FILE).is_file():
         raise HapticLfdError(f"{path} is not a policy checkpoint folder (no {CONFIG_FILE})")
-    raw = _read_json(path / CONFIG_FILE)
+    raw = read_json(path / CONFIG_FILE)
     if not isinstance(raw, dict):
         raise HapticLfdError(f"{path / CONFIG_FILE} is not a policy config (not a JSON object)")
     kind = raw.get("type")
@@ -109,12 +107,9 @@ def _json_type_ok(value: Any, hint: Any) -> bool:
 def read_config(path: str | Path) -> HapticLfdConfig:
     """The HapticLfdConfig of checkpoint folder `path`: every field present, none unknown, each of
     its declared type, values valid (HapticLfdConfig.__post_init__) and the standard features."""
-    import draccus
-    from lerobot.configs.types import FeatureType, PolicyFeature
-
     path = Path(path)
     check_checkpoint_type(path)
-    raw = dict(_read_json(path / CONFIG_FILE))
+    raw = dict(read_json(path / CONFIG_FILE))
     raw.pop("type")
     hints = typing.get_type_hints(HapticLfdConfig)
     fields = {f.name for f in dataclasses.fields(HapticLfdConfig) if f.init}
@@ -152,13 +147,10 @@ def read_config(path: str | Path) -> HapticLfdConfig:
 # ------------------------------------------------------------------------------------------------
 # model.safetensors
 # ------------------------------------------------------------------------------------------------
-def _open_safetensors(path: Path) -> dict[str, Any]:
+def open_safetensors(path: Path) -> dict[str, Any]:
     """All tensors of a safetensors file (never pickle), or one error for a missing/garbled file.
     Read into memory, not mmapped: a file truncated under a mapping would kill the process."""
-    from safetensors import SafetensorError
-    from safetensors.torch import load
-
-    _own_file(path)
+    own_file(path)
     if not path.is_file():
         raise HapticLfdError(f"checkpoint {path.parent} has no {path.name}")
     try:
@@ -167,11 +159,9 @@ def _open_safetensors(path: Path) -> dict[str, Any]:
         raise HapticLfdError(f"{path} is not a readable safetensors file ({err})") from None
 
 
-def _header_shapes(path: Path) -> dict[str, tuple[tuple[int, ...], str]]:
+def header_shapes(path: Path) -> dict[str, tuple[tuple[int, ...], str]]:
     """{name: (shape, dtype)} from the safetensors header only (no tensor data read)."""
-    from safetensors import SafetensorError, safe_open
-
-    _own_file(path)
+    own_file(path)
     if not path.is_file():
         raise HapticLfdError(f"checkpoint {path.parent} has no {path.name}")
     try:
@@ -181,17 +171,11 @@ def _header_shapes(path: Path) -> dict[str, tuple[tuple[int, ...], str]]:
         raise HapticLfdError(f"{path} is not a readable safetensors file ({err})") from None
 
 
-def check_weights(path: str | Path, config: HapticLfdConfig) -> None:
-    """model.safetensors holds exactly the policy's float32 parameters, shaped as `config` says,
-    all finite."""
-    import torch
-
-    from .modeling_haptic_lfd import HapticLfdPolicy
-
+def check_weights(path: str | Path, want: dict[str, tuple[tuple[int, ...], str]]) -> None:
+    """model.safetensors holds exactly the parameters `want` names ({name: (shape, dtype)}: the
+    policy's, as config.json implies them), all finite."""
     file = Path(path) / WEIGHTS_FILE
-    with torch.device("meta"):  # parameter shapes without allocating them
-        want = {k: (tuple(v.shape), "F32") for k, v in HapticLfdPolicy(config).state_dict().items()}
-    have = _header_shapes(file)
+    have = header_shapes(file)
     if set(have) != set(want):
         extra, lost = sorted(set(have) - set(want)), sorted(set(want) - set(have))
         raise HapticLfdError(
@@ -204,15 +188,16 @@ def check_weights(path: str | Path, config: HapticLfdConfig) -> None:
             raise HapticLfdError(
                 f"{file}: {name} is {have[name][1]} {have[name][0]}, config.json implies {dtype} {shape}"
             )
-    for name, t in _open_safetensors(file).items():
+    for name, t in open_safetensors(file).items():
         if not torch.isfinite(t).all():
             raise HapticLfdError(f"{file}: {name} contains NaN or inf values")
 
 
 # ------------------------------------------------------------------------------------------------
-# Processors
+# policy_preprocessor.json, policy_postprocessor.json (checked by processor_haptic_lfd.load_processors)
 # ------------------------------------------------------------------------------------------------
-def _first_difference(have: Any, want: Any, where: str) -> str | None:
+def first_difference(have: Any, want: Any, where: str) -> str | None:
+    """Where a file's JSON `have` first differs from `want` (what this plugin would have written), or None."""
     if isinstance(want, dict):
         if not isinstance(have, dict):
             return f"{where} must be an object"
@@ -221,7 +206,7 @@ def _first_difference(have: Any, want: Any, where: str) -> str | None:
         for k in want:
             if k not in have:
                 return f"{where} lacks {k!r}"
-            diff = _first_difference(have[k], want[k], f"{where}.{k}")
+            diff = first_difference(have[k], want[k], f"{where}.{k}")
             if diff:
                 return diff
         return None
@@ -229,88 +214,10 @@ def _first_difference(have: Any, want: Any, where: str) -> str | None:
         if not isinstance(have, list) or len(have) != len(want):
             return f"{where} must be a list of {len(want)} entries"
         for i, (h, w) in enumerate(zip(have, want, strict=True)):
-            diff = _first_difference(h, w, f"{where}[{i}]")
+            diff = first_difference(h, w, f"{where}[{i}]")
             if diff:
                 return diff
         return None
     if (type(have) is not type(want) and not (isinstance(want, float) and type(have) is int)) or have != want:
         return f"{where} is {have!r}, config.json implies {want!r}"
     return None
-
-
-def _check_steps_allowed(raw: Any, file: Path) -> None:
-    steps = raw.get("steps") if isinstance(raw, dict) else None
-    if not isinstance(steps, list):
-        raise HapticLfdError(f"{file} has no list of processor steps")
-    for i, step in enumerate(steps):
-        name = step.get("registry_name") if isinstance(step, dict) else None
-        if not isinstance(step, dict) or "class" in step or name not in ALLOWED_STEPS:
-            shown = step.get("class", name) if isinstance(step, dict) else step
-            raise HapticLfdError(
-                f"{file} step {i} is {shown!r}, not one of the haptic_lfd processor steps "
-                f"({', '.join(sorted(ALLOWED_STEPS))}); refusing to load it"
-            )
-
-
-def _check_stats(state: dict[str, Any], file: Path, config: HapticLfdConfig) -> None:
-    import torch
-
-    if set(state) != set(_STAT_KEYS):
-        raise HapticLfdError(f"{file} must hold exactly {', '.join(_STAT_KEYS)}, has {', '.join(sorted(state))}")
-    for key in _STAT_KEYS:
-        n = config.force_channels if key.startswith("force") else config.motion_channels
-        t = state[key]
-        if tuple(t.shape) != (n,) or t.dtype != torch.float32:
-            raise HapticLfdError(f"{file}: {key} is {t.dtype} {tuple(t.shape)}, expected float32 ({n},)")
-    for what, required in (("force", True), ("action", config.stage in ("lfd", "joint"))):
-        lo, hi = state[f"{what}_min"].numpy(), state[f"{what}_max"].numpy()
-        if not required and np.isnan(lo).all() and np.isnan(hi).all():
-            continue  # a pre-trained encoder has seen no motion yet
-        if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
-            raise HapticLfdError(f"{file}: {what} statistics contain NaN or inf values")
-        if not (hi - lo > MIN_STAT_SPAN).all():
-            ch = int(np.argmin(hi - lo))
-            raise HapticLfdError(
-                f"{file}: {what} channel {ch} has max {hi[ch]:.6g} not above min {lo[ch]:.6g}: it cannot be scaled"
-            )
-
-
-def load_processors(path: str | Path, config: HapticLfdConfig):
-    """(preprocessor, postprocessor) of checkpoint `path` for its verified `config`."""
-    path = Path(path)
-    pipelines = make_haptic_lfd_pre_post_processors(config)
-    states = []
-    for pipeline, name in zip(pipelines, PROCESSOR_FILES, strict=True):
-        file = path / name
-        raw = _read_json(file)
-        _check_steps_allowed(raw, file)
-        want = pipeline.get_config()
-        diff = _first_difference(raw, want, name)
-        # A checkpoint saved before the rename step was added holds the same steps without it.
-        legacy = {**want, "steps": [s for s in want["steps"] if s.get("registry_name") != RENAME_STEP]}
-        if diff and legacy != want and _first_difference(raw, legacy, name) is None:
-            diff = None
-        if diff:
-            raise HapticLfdError(f"checkpoint {path}: {diff}")
-        state = {}
-        for step in want["steps"]:
-            if "state_file" in step:  # a plain file name: want came from our own factory
-                tensors = _open_safetensors(path / step["state_file"])
-                _check_stats(tensors, path / step["state_file"], config)
-                state[step["state_file"].removesuffix(".safetensors")] = tensors
-        states.append(state)
-    flat = [s for state in states for s in state.values()]
-    if any(not np.array_equal(flat[0][k].numpy(), s[k].numpy(), equal_nan=True) for s in flat for k in _STAT_KEYS):
-        raise HapticLfdError(f"checkpoint {path}: the pre- and post-processor statistics differ")
-    for pipeline, state in zip(pipelines, states, strict=True):
-        pipeline.load_state_dict(state)
-    return pipelines
-
-
-def load_checkpoint(path: str | Path):
-    """(policy, preprocessor, postprocessor) of a verified haptic_lfd checkpoint folder."""
-    from .modeling_haptic_lfd import HapticLfdPolicy
-
-    config = read_config(path)
-    policy = HapticLfdPolicy.from_pretrained(path, config=config)
-    return (policy, *load_processors(path, config))

@@ -17,14 +17,15 @@ dataset's. Step 1 and the no-pre-training baseline stay with `hapticlog train`.
 
 from __future__ import annotations
 
-import functools
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow.parquet as pq
+import torch
 
-from .checkpoint_haptic_lfd import load_checkpoint
 from .configuration_haptic_lfd import ACTION_KEY, FORCE_KEY, HapticLfdError
+from .processor_haptic_lfd import encoder_stats
 
 # the dataset kind in the sponge label's info (hapticlog.dataset.labels): written by hapticlog's
 # writer (under label.sponge; observation.sponge in datasets written before, and appends to them)
@@ -51,22 +52,14 @@ _ENCODER_FIELDS = (
 )
 
 
-@functools.lru_cache(maxsize=4)
-def _encoder(path: str):
-    policy, pre, _ = load_checkpoint(path)  # verified: never runs code from the folder
-    if policy.config.stage not in ("pretrain", "lfd"):
-        raise HapticLfdError(
-            f"--policy.pretrained_encoder={path} is a {policy.config.stage!r} checkpoint, "
-            "not a pre-trained haptic encoder (make one with `hapticlog train pretrain`)"
-        )
-    return policy, pre
-
-
-def encoder_stats(path: str) -> dict:
-    """The wrench min/max the encoder at `path` was trained with."""
-    _, pre = _encoder(str(Path(path)))
-    step = next(s for s in pre.steps if hasattr(s, "force_min"))
-    return {"min": step.force_min.clone(), "max": step.force_max.clone()}
+def _encoder(policy_class: Any, path: str):
+    """The pre-trained encoder at `path`, loaded as `policy_class` (HapticLfdPolicy, whose __init__
+    calls prepare_for_lerobot_train) and verified with its processors as load_checkpoint verifies
+    a checkpoint: never runs code from the folder. Loaded once per lerobot-train (make_policy);
+    its wrench statistics stay cached for the pre-processor's factory (encoder_stats)."""
+    policy = policy_class.from_pretrained(path)
+    encoder_stats(path)  # its processor files verified, and its stage: a pre-trained encoder
+    return policy
 
 
 class EpisodeWindows:
@@ -86,8 +79,6 @@ class EpisodeWindows:
     def read(cls, ds_meta, config) -> EpisodeWindows:
         """The wrench, action and episode of each frame of the dataset at ds_meta.root, from its data
         files (only those three columns and `index`)."""
-        import pyarrow.parquet as pq
-
         n = int(ds_meta.total_frames)
         force = np.full((n, config.force_channels), np.nan, dtype=np.float32)
         action = np.full((n, config.motion_channels), np.nan, dtype=np.float32)
@@ -105,8 +96,6 @@ class EpisodeWindows:
     def __call__(self, batch: dict[str, Any]) -> dict[str, Any]:
         """`batch` with each sample's exploration (B, 400, C) and wipe (B, 2000, 3) in place of its
         single frame; a batch that already holds windows (ndim 3) or has no `index` is returned as is."""
-        import torch
-
         force, index = batch.get(FORCE_KEY), batch.get("index")
         if index is None or not isinstance(force, torch.Tensor) or force.ndim != 2:
             return batch
@@ -126,8 +115,6 @@ class EpisodeWindows:
 
 def prepare_for_lerobot_train(policy, ds_meta) -> None:
     """Refuse what lerobot-train cannot train, then copy in and freeze the pre-trained encoder."""
-    import torch
-
     c = policy.config
     if not c.pretrained_encoder:
         raise HapticLfdError(
@@ -159,7 +146,7 @@ def prepare_for_lerobot_train(policy, ds_meta) -> None:
             f"{need - 1}), as `lerobot-record --teleop.type=hapticlog_demonstrator` and `hapticlog record demo` "
             f"record them: train on it with `hapticlog train lfd`, which reads the first {need} frames of each"
         )
-    encoder, _ = _encoder(str(Path(c.pretrained_encoder)))
+    encoder = _encoder(type(policy), str(Path(c.pretrained_encoder)))
     for name in _ENCODER_FIELDS:
         if getattr(encoder.config, name) != getattr(c, name):
             raise HapticLfdError(

@@ -24,6 +24,7 @@ reproducible stream per model; without it they come from torch's global generato
 from __future__ import annotations
 
 from collections import deque
+from pathlib import Path
 from typing import NamedTuple
 
 import torch
@@ -33,8 +34,18 @@ from torch import Tensor, nn
 
 from .checkpoint_haptic_lfd import check_checkpoint_type, check_weights, read_config
 from .configuration_haptic_lfd import ACTION_KEY, FORCE_KEY, POSTERIOR_KEY, HapticLfdConfig, HapticLfdError
+from .hub_haptic_lfd import model_card
+from .lerobot_train_haptic_lfd import prepare_for_lerobot_train
+from .processor_haptic_lfd import load_processors
 
-__all__ = ["HapticLfdPolicy", "LatentNoise", "activation", "check_checkpoint_type", "kl_to_standard_normal"]
+__all__ = [
+    "HapticLfdPolicy",
+    "LatentNoise",
+    "activation",
+    "check_checkpoint_type",
+    "kl_to_standard_normal",
+    "load_checkpoint",
+]
 
 
 def activation(name: str, x: Tensor) -> Tensor:
@@ -185,8 +196,6 @@ class HapticLfdPolicy(PreTrainedPolicy):
             self.motion_decoder = nn.Linear(latent, config.motion_dim)
         self.reset()
         if kwargs.get("dataset_meta") is not None:  # LeRobot's make_policy building a policy to train
-            from .lerobot_train_haptic_lfd import prepare_for_lerobot_train
-
             prepare_for_lerobot_train(self, kwargs["dataset_meta"])
 
     # ---- LeRobot API -------------------------------------------------------------------------
@@ -200,13 +209,13 @@ class HapticLfdPolicy(PreTrainedPolicy):
         elif not isinstance(config, HapticLfdConfig):
             raise HapticLfdError(f"config is a {type(config).__name__}, not a HapticLfdConfig")
         check_checkpoint_type(pretrained_name_or_path)  # a local folder, never a Hub download
-        check_weights(pretrained_name_or_path, config)
+        with torch.device("meta"):  # parameter shapes without allocating them
+            want = {k: (tuple(v.shape), "F32") for k, v in cls(config).state_dict().items()}
+        check_weights(pretrained_name_or_path, want)
         return super().from_pretrained(pretrained_name_or_path, config=config, strict=strict, **kwargs)
 
     def generate_model_card(self, dataset_repo_id, model_type, license, tags, cfg=None, dataset_meta=None):
         """LeRobot's card with the paper and training section (hub_haptic_lfd), validated as LeRobot's is."""
-        from .hub_haptic_lfd import model_card
-
         card = model_card(self, cfg, dataset_meta)
         card.validate()
         return card
@@ -348,3 +357,11 @@ class HapticLfdPolicy(PreTrainedPolicy):
             return _LinearMSE.apply(z, dec.weight, dec.bias, target)[0]
         pred = self.decode_motion(z, noise=noise).reshape(target.shape)
         return (pred - target).pow(2).mean(-1)
+
+
+def load_checkpoint(path: str | Path):
+    """(policy, preprocessor, postprocessor) of a verified haptic_lfd checkpoint folder
+    (checkpoint_haptic_lfd: nothing in it is executed)."""
+    config = read_config(path)
+    policy = HapticLfdPolicy.from_pretrained(path, config=config)
+    return (policy, *load_processors(path, config))

@@ -7,14 +7,19 @@ Post-processor: map the generated motion from [0, 0.9] back to metres -> cpu.
 
 The statistics live in the min-max step's state (saved as safetensors next to the pipeline JSON),
 so a checkpoint folder needs nothing else to turn raw newtons into a motion in metres. The checks,
-the filter and the statistics themselves are preprocessing_haptic_lfd.
+the filter and the statistics themselves are preprocessing_haptic_lfd. `load_processors` rebuilds a
+checkpoint's two pipelines with this module's factory and loads only their checked statistics
+(checkpoint_haptic_lfd reads the files); `encoder_stats` is a pre-trained encoder's wrench scaling.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, TypedDict
 
+import numpy as np
 import torch
 from lerobot.configs.types import PipelineFeatureType, PolicyFeature
 from lerobot.processor import (
@@ -34,8 +39,9 @@ from lerobot.processor.converters import (
 )
 from lerobot.utils.constants import POLICY_POSTPROCESSOR_DEFAULT_NAME, POLICY_PREPROCESSOR_DEFAULT_NAME
 
+from .checkpoint_haptic_lfd import PROCESSOR_FILES, first_difference, open_safetensors, read_config, read_json
 from .configuration_haptic_lfd import ACTION_KEY, FORCE_KEY, HapticLfdConfig, HapticLfdError
-from .preprocessing_haptic_lfd import check_exploration, filter_wrench
+from .preprocessing_haptic_lfd import MIN_STAT_SPAN, check_exploration, filter_wrench
 
 
 # ------------------------------------------------------------------------------------------------
@@ -232,8 +238,6 @@ def make_haptic_lfd_pre_post_processors(
     (lerobot_train_haptic_lfd.EpisodeWindows); that is its batch converter, not a step, so the
     saved pipeline is the same as any other checkpoint's."""
     if dataset_stats is not None and config.pretrained_encoder:
-        from .lerobot_train_haptic_lfd import encoder_stats
-
         dataset_stats = {**dataset_stats, FORCE_KEY: encoder_stats(config.pretrained_encoder)}
     windows = getattr(config, "episode_windows", None) if dataset_stats is not None else None
     filt = HapticExplorationFilterStep(
@@ -270,3 +274,101 @@ def make_haptic_lfd_pre_post_processors(
         to_output=transition_to_policy_action,
     )
     return pre, post
+
+
+# ------------------------------------------------------------------------------------------------
+# A checkpoint's processors (checkpoint_haptic_lfd reads the files)
+# ------------------------------------------------------------------------------------------------
+# The only processor steps a haptic_lfd checkpoint may name (registry names; never a `class`).
+# LeRobot's rename step is data only (a str -> str map) and must equal the factory's: empty.
+ALLOWED_STEPS = frozenset(
+    {"haptic_lfd_exploration_filter", "haptic_lfd_minmax", "haptic_lfd_motion_unscale", "device_processor", RENAME_STEP}
+)
+_STAT_KEYS = ("force_min", "force_max", "action_min", "action_max")
+
+
+def _check_steps_allowed(raw: Any, file: Path) -> None:
+    steps = raw.get("steps") if isinstance(raw, dict) else None
+    if not isinstance(steps, list):
+        raise HapticLfdError(f"{file} has no list of processor steps")
+    for i, step in enumerate(steps):
+        name = step.get("registry_name") if isinstance(step, dict) else None
+        if not isinstance(step, dict) or "class" in step or name not in ALLOWED_STEPS:
+            shown = step.get("class", name) if isinstance(step, dict) else step
+            raise HapticLfdError(
+                f"{file} step {i} is {shown!r}, not one of the haptic_lfd processor steps "
+                f"({', '.join(sorted(ALLOWED_STEPS))}); refusing to load it"
+            )
+
+
+def _check_stats(state: dict[str, Any], file: Path, config: HapticLfdConfig) -> None:
+    if set(state) != set(_STAT_KEYS):
+        raise HapticLfdError(f"{file} must hold exactly {', '.join(_STAT_KEYS)}, has {', '.join(sorted(state))}")
+    for key in _STAT_KEYS:
+        n = config.force_channels if key.startswith("force") else config.motion_channels
+        t = state[key]
+        if tuple(t.shape) != (n,) or t.dtype != torch.float32:
+            raise HapticLfdError(f"{file}: {key} is {t.dtype} {tuple(t.shape)}, expected float32 ({n},)")
+    for what, required in (("force", True), ("action", config.stage in ("lfd", "joint"))):
+        lo, hi = state[f"{what}_min"].numpy(), state[f"{what}_max"].numpy()
+        if not required and np.isnan(lo).all() and np.isnan(hi).all():
+            continue  # a pre-trained encoder has seen no motion yet
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+            raise HapticLfdError(f"{file}: {what} statistics contain NaN or inf values")
+        if not (hi - lo > MIN_STAT_SPAN).all():
+            ch = int(np.argmin(hi - lo))
+            raise HapticLfdError(
+                f"{file}: {what} channel {ch} has max {hi[ch]:.6g} not above min {lo[ch]:.6g}: it cannot be scaled"
+            )
+
+
+def load_processors(path: str | Path, config: HapticLfdConfig):
+    """(preprocessor, postprocessor) of checkpoint `path` for its verified `config`."""
+    path = Path(path)
+    pipelines = make_haptic_lfd_pre_post_processors(config)
+    states = []
+    for pipeline, name in zip(pipelines, PROCESSOR_FILES, strict=True):
+        file = path / name
+        raw = read_json(file)
+        _check_steps_allowed(raw, file)
+        want = pipeline.get_config()
+        diff = first_difference(raw, want, name)
+        # A checkpoint saved before the rename step was added holds the same steps without it.
+        legacy = {**want, "steps": [s for s in want["steps"] if s.get("registry_name") != RENAME_STEP]}
+        if diff and legacy != want and first_difference(raw, legacy, name) is None:
+            diff = None
+        if diff:
+            raise HapticLfdError(f"checkpoint {path}: {diff}")
+        state = {}
+        for step in want["steps"]:
+            if "state_file" in step:  # a plain file name: want came from our own factory
+                tensors = open_safetensors(path / step["state_file"])
+                _check_stats(tensors, path / step["state_file"], config)
+                state[step["state_file"].removesuffix(".safetensors")] = tensors
+        states.append(state)
+    flat = [s for state in states for s in state.values()]
+    if any(not np.array_equal(flat[0][k].numpy(), s[k].numpy(), equal_nan=True) for s in flat for k in _STAT_KEYS):
+        raise HapticLfdError(f"checkpoint {path}: the pre- and post-processor statistics differ")
+    for pipeline, state in zip(pipelines, states, strict=True):
+        pipeline.load_state_dict(state)
+    return pipelines
+
+
+@functools.lru_cache(maxsize=4)
+def _encoder_preprocessor(path: str) -> PolicyProcessorPipeline:
+    config = read_config(path)
+    pre, _ = load_processors(path, config)  # verified: never runs code from the folder
+    if config.stage not in ("pretrain", "lfd"):
+        raise HapticLfdError(
+            f"--policy.pretrained_encoder={path} is a {config.stage!r} checkpoint, "
+            "not a pre-trained haptic encoder (make one with `hapticlog train pretrain`)"
+        )
+    return pre
+
+
+def encoder_stats(path: str) -> dict:
+    """The wrench min/max the pre-trained encoder at `path` was trained with, from its verified
+    processor files (lerobot-train's step 2 scales the wrench with them)."""
+    pre = _encoder_preprocessor(str(Path(path)))
+    step = next(s for s in pre.steps if hasattr(s, "force_min"))
+    return {"min": step.force_min.clone(), "max": step.force_max.clone()}
