@@ -6,14 +6,17 @@ scale wrench (and, when training, the motion) to [0, 0.9] with the training stat
 Post-processor: map the generated motion from [0, 0.9] back to metres -> cpu.
 
 The statistics live in the min-max step's state (saved as safetensors next to the pipeline JSON),
-so a checkpoint folder needs nothing else to turn raw newtons into a motion in metres.
+so a checkpoint folder needs nothing else to turn raw newtons into a motion in metres. The checks,
+the filter and the statistics themselves are preprocessing_haptic_lfd. `load_processors` rebuilds a
+checkpoint's two pipelines with this module's factory and loads only their checked statistics
+(checkpoint_haptic_lfd reads the files); `encoder_stats` is a pre-trained encoder's wrench scaling.
 """
 
 from __future__ import annotations
 
 import functools
-import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, TypedDict
 
 import numpy as np
@@ -36,150 +39,9 @@ from lerobot.processor.converters import (
 )
 from lerobot.utils.constants import POLICY_POSTPROCESSOR_DEFAULT_NAME, POLICY_PREPROCESSOR_DEFAULT_NAME
 
+from .checkpoint_haptic_lfd import PROCESSOR_FILES, first_difference, open_safetensors, read_config, read_json
 from .configuration_haptic_lfd import ACTION_KEY, FORCE_KEY, HapticLfdConfig, HapticLfdError
-
-
-# ------------------------------------------------------------------------------------------------
-# Butterworth filter
-# ------------------------------------------------------------------------------------------------
-@functools.lru_cache(maxsize=16)
-def design_butterworth(
-    sample_rate: float, passband_hz: float, stopband_hz: float, gpass_db: float, gstop_db: float
-) -> tuple[np.ndarray, str, int]:
-    """Second-order sections of the minimum-order Butterworth filter meeting the spec.
-
-    scipy's buttord infers the type from the band edges: passband below stopband is a low-pass,
-    above is a high-pass (the paper's literal values). Returns (sos, btype, order).
-    """
-    from scipy import signal
-
-    nyquist = sample_rate / 2
-    for label, f in (("passband", passband_hz), ("stopband", stopband_hz)):
-        if not 0 < f < nyquist:
-            raise HapticLfdError(f"filter {label} {f} Hz must lie between 0 and the Nyquist frequency {nyquist} Hz")
-    if passband_hz == stopband_hz:
-        raise HapticLfdError("filter passband and stopband frequencies must differ")
-    btype = "lowpass" if passband_hz < stopband_hz else "highpass"
-    if btype != "lowpass":
-        warnings.warn(
-            f"filter passband {passband_hz} Hz is above the stopband {stopband_hz} Hz: buttord designs a "
-            "high-pass filter, not a low-pass (this is what the paper's literal values give)",
-            stacklevel=2,
-        )
-    order, wn = signal.buttord(passband_hz, stopband_hz, gpass_db, gstop_db, fs=sample_rate)
-    sos = signal.butter(order, wn, btype=btype, output="sos", fs=sample_rate)
-    return sos, btype, int(order)
-
-
-def filter_wrench(force: np.ndarray, config: HapticLfdConfig) -> np.ndarray:
-    """Zero-phase Butterworth filtering of (..., T, C) wrench along time (axis -2).
-
-    `config` is anything with the filter_* fields (a HapticLfdConfig or the filter step)."""
-    if not config.filter_enabled:
-        return np.asarray(force)
-    from scipy import signal
-
-    sos, _, _ = design_butterworth(
-        float(config.filter_sample_rate),
-        float(config.filter_passband_hz),
-        float(config.filter_stopband_hz),
-        float(config.filter_gpass_db),
-        float(config.filter_gstop_db),
-    )
-    return np.ascontiguousarray(signal.sosfiltfilt(sos, np.asarray(force, dtype=np.float64), axis=-2))
-
-
-# ------------------------------------------------------------------------------------------------
-# Statistics
-# ------------------------------------------------------------------------------------------------
-# A channel that varies less than this (N, N·m or m) over all training data carries no
-# information, and min-max scaling by it multiplies its noise by ~1e8: refuse it.
-MIN_STAT_SPAN = 1e-6
-
-
-def _minmax(a: np.ndarray, what: str, names: tuple[str, ...]) -> dict[str, torch.Tensor]:
-    lo, hi = a.min(axis=(0, 1)), a.max(axis=(0, 1))
-    flat = np.flatnonzero(hi - lo <= MIN_STAT_SPAN)
-    if len(flat):
-        c = int(flat[0])
-        name = names[c] if c < len(names) else f"channel {c}"
-        raise HapticLfdError(
-            f"{what} channel {name} is constant ({lo[c]:.6g}) over all training episodes: min-max "
-            "scaling would divide by zero"
-        )
-    return {"min": torch.as_tensor(lo, dtype=torch.float32), "max": torch.as_tensor(hi, dtype=torch.float32)}
-
-
-def compute_stats(
-    config: HapticLfdConfig, forces: np.ndarray | None = None, motion: np.ndarray | None = None
-) -> dict[str, dict[str, torch.Tensor]]:
-    """Per-channel min/max in LeRobot's dataset_stats layout: forces after filtering (E, 400, 6),
-    motion as given (E, 2000, 3)."""
-    stats: dict[str, dict[str, torch.Tensor]] = {}
-    if forces is not None:
-        f = filter_wrench(check_exploration(forces, config), config)
-        stats[FORCE_KEY] = _minmax(f, "exploration wrench", _WRENCH_NAMES)
-    if motion is not None:
-        stats[ACTION_KEY] = _minmax(check_motion(motion, config), "demonstrated motion", tuple("xyz"))
-    return stats
-
-
-# Plausibility bounds on raw inputs: far above anything real, far below the float spikes a broken
-# sensor or file produces (1e30 N). The iiwa's strongest joints give 320 N·m and its wrist F/T
-# ranges end at a few kN, so no real wrench reaches 10 kN or 1 kN·m; it reaches 0.82 m from its
-# base, so an end-effector 10 m from the world origin is a unit error (mm read as m), not a motion.
-MAX_ABS_FORCE_N = 1e4
-MAX_ABS_TORQUE_NM = 1e3
-MAX_ABS_POSITION_M = 10.0
-_WRENCH_NAMES = ("fx", "fy", "fz", "tx", "ty", "tz")
-
-
-def _check_batch(
-    x: Any,
-    frames: int,
-    channels: int,
-    what: str,
-    layout: str,
-    bounds: np.ndarray,
-    names: tuple[str, ...],
-    units: tuple[str, ...],
-) -> np.ndarray:
-    """(E, T, C) or (T, C) -> (E, T, C) array with the expected (T, C), non-empty, finite and
-    within the per-channel plausibility `bounds`."""
-    a = x.detach().cpu().numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
-    if a.ndim == 2:
-        a = a[None]
-    if a.ndim != 3 or a.shape[1:] != (frames, channels):
-        raise HapticLfdError(f"{what} must have shape (batch, {frames}, {channels}) ({layout}), got {tuple(a.shape)}")
-    if a.shape[0] == 0:
-        raise HapticLfdError(f"{what} batch is empty")
-    if not np.isfinite(a).all():
-        raise HapticLfdError(f"{what} contains NaN or inf values")
-    peak = np.abs(a).max(axis=(0, 1))
-    if (peak > bounds).any():
-        c = int(np.argmax(peak / bounds))
-        raise HapticLfdError(
-            f"{what} has an implausible {names[c]} of {peak[c]:.3g} {units[c]} (the bound is "
-            f"{bounds[c]:.0f} {units[c]}): a sensor spike or a unit error, not a real measurement"
-        )
-    return a
-
-
-def check_exploration(forces: Any, config: HapticLfdConfig, what: str = "exploration wrench") -> np.ndarray:
-    """(E, T, C) or (T, C) exploration wrench -> (E, T, C) float array, or one clear error."""
-    frames, c = config.exploration_frames, config.force_channels
-    names = tuple(_WRENCH_NAMES[i] if i < 6 else f"channel {i}" for i in range(c))
-    bounds = np.array([MAX_ABS_FORCE_N if i < 3 else MAX_ABS_TORQUE_NM for i in range(c)])
-    units = tuple("N" if i < 3 else "N·m" for i in range(c))
-    return _check_batch(forces, frames, c, what, f"{frames} frames of fx,fy,fz,tx,ty,tz", bounds, names, units)
-
-
-def check_motion(motion: Any, config: HapticLfdConfig, what: str = "wiping motion") -> np.ndarray:
-    c = config.motion_channels
-    names = tuple("xyz"[i] if i < 3 else f"channel {i}" for i in range(c))
-    return _check_batch(
-        motion, config.motion_frames, c, what, "x,y,z in m", np.full(c, MAX_ABS_POSITION_M), names, ("m",) * c
-    )
+from .preprocessing_haptic_lfd import MIN_STAT_SPAN, check_exploration, filter_wrench
 
 
 # ------------------------------------------------------------------------------------------------
@@ -376,8 +238,6 @@ def make_haptic_lfd_pre_post_processors(
     (lerobot_train_haptic_lfd.EpisodeWindows); that is its batch converter, not a step, so the
     saved pipeline is the same as any other checkpoint's."""
     if dataset_stats is not None and config.pretrained_encoder:
-        from .lerobot_train_haptic_lfd import encoder_stats
-
         dataset_stats = {**dataset_stats, FORCE_KEY: encoder_stats(config.pretrained_encoder)}
     windows = getattr(config, "episode_windows", None) if dataset_stats is not None else None
     filt = HapticExplorationFilterStep(
@@ -414,3 +274,101 @@ def make_haptic_lfd_pre_post_processors(
         to_output=transition_to_policy_action,
     )
     return pre, post
+
+
+# ------------------------------------------------------------------------------------------------
+# A checkpoint's processors (checkpoint_haptic_lfd reads the files)
+# ------------------------------------------------------------------------------------------------
+# The only processor steps a haptic_lfd checkpoint may name (registry names; never a `class`).
+# LeRobot's rename step is data only (a str -> str map) and must equal the factory's: empty.
+ALLOWED_STEPS = frozenset(
+    {"haptic_lfd_exploration_filter", "haptic_lfd_minmax", "haptic_lfd_motion_unscale", "device_processor", RENAME_STEP}
+)
+_STAT_KEYS = ("force_min", "force_max", "action_min", "action_max")
+
+
+def _check_steps_allowed(raw: Any, file: Path) -> None:
+    steps = raw.get("steps") if isinstance(raw, dict) else None
+    if not isinstance(steps, list):
+        raise HapticLfdError(f"{file} has no list of processor steps")
+    for i, step in enumerate(steps):
+        name = step.get("registry_name") if isinstance(step, dict) else None
+        if not isinstance(step, dict) or "class" in step or name not in ALLOWED_STEPS:
+            shown = step.get("class", name) if isinstance(step, dict) else step
+            raise HapticLfdError(
+                f"{file} step {i} is {shown!r}, not one of the haptic_lfd processor steps "
+                f"({', '.join(sorted(ALLOWED_STEPS))}); refusing to load it"
+            )
+
+
+def _check_stats(state: dict[str, Any], file: Path, config: HapticLfdConfig) -> None:
+    if set(state) != set(_STAT_KEYS):
+        raise HapticLfdError(f"{file} must hold exactly {', '.join(_STAT_KEYS)}, has {', '.join(sorted(state))}")
+    for key in _STAT_KEYS:
+        n = config.force_channels if key.startswith("force") else config.motion_channels
+        t = state[key]
+        if tuple(t.shape) != (n,) or t.dtype != torch.float32:
+            raise HapticLfdError(f"{file}: {key} is {t.dtype} {tuple(t.shape)}, expected float32 ({n},)")
+    for what, required in (("force", True), ("action", config.stage in ("lfd", "joint"))):
+        lo, hi = state[f"{what}_min"].numpy(), state[f"{what}_max"].numpy()
+        if not required and np.isnan(lo).all() and np.isnan(hi).all():
+            continue  # a pre-trained encoder has seen no motion yet
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+            raise HapticLfdError(f"{file}: {what} statistics contain NaN or inf values")
+        if not (hi - lo > MIN_STAT_SPAN).all():
+            ch = int(np.argmin(hi - lo))
+            raise HapticLfdError(
+                f"{file}: {what} channel {ch} has max {hi[ch]:.6g} not above min {lo[ch]:.6g}: it cannot be scaled"
+            )
+
+
+def load_processors(path: str | Path, config: HapticLfdConfig):
+    """(preprocessor, postprocessor) of checkpoint `path` for its verified `config`."""
+    path = Path(path)
+    pipelines = make_haptic_lfd_pre_post_processors(config)
+    states = []
+    for pipeline, name in zip(pipelines, PROCESSOR_FILES, strict=True):
+        file = path / name
+        raw = read_json(file)
+        _check_steps_allowed(raw, file)
+        want = pipeline.get_config()
+        diff = first_difference(raw, want, name)
+        # A checkpoint saved before the rename step was added holds the same steps without it.
+        legacy = {**want, "steps": [s for s in want["steps"] if s.get("registry_name") != RENAME_STEP]}
+        if diff and legacy != want and first_difference(raw, legacy, name) is None:
+            diff = None
+        if diff:
+            raise HapticLfdError(f"checkpoint {path}: {diff}")
+        state = {}
+        for step in want["steps"]:
+            if "state_file" in step:  # a plain file name: want came from our own factory
+                tensors = open_safetensors(path / step["state_file"])
+                _check_stats(tensors, path / step["state_file"], config)
+                state[step["state_file"].removesuffix(".safetensors")] = tensors
+        states.append(state)
+    flat = [s for state in states for s in state.values()]
+    if any(not np.array_equal(flat[0][k].numpy(), s[k].numpy(), equal_nan=True) for s in flat for k in _STAT_KEYS):
+        raise HapticLfdError(f"checkpoint {path}: the pre- and post-processor statistics differ")
+    for pipeline, state in zip(pipelines, states, strict=True):
+        pipeline.load_state_dict(state)
+    return pipelines
+
+
+@functools.lru_cache(maxsize=4)
+def _encoder_preprocessor(path: str) -> PolicyProcessorPipeline:
+    config = read_config(path)
+    pre, _ = load_processors(path, config)  # verified: never runs code from the folder
+    if config.stage not in ("pretrain", "lfd"):
+        raise HapticLfdError(
+            f"--policy.pretrained_encoder={path} is a {config.stage!r} checkpoint, "
+            "not a pre-trained haptic encoder (make one with `hapticlog train pretrain`)"
+        )
+    return pre
+
+
+def encoder_stats(path: str) -> dict:
+    """The wrench min/max the pre-trained encoder at `path` was trained with, from its verified
+    processor files (lerobot-train's step 2 scales the wrench with them)."""
+    pre = _encoder_preprocessor(str(Path(path)))
+    step = next(s for s in pre.steps if hasattr(s, "force_min"))
+    return {"min": step.force_min.clone(), "max": step.force_max.clone()}
