@@ -10,7 +10,7 @@ import json
 import time
 
 from test_lerobot_cli import SPONGE, lerobot
-from test_lerobot_cli_fixes import _one_line
+from test_lerobot_record import _one_line
 
 # a complete demonstrator command, as docs/lerobot.md gives it; each test changes one thing
 DEMO = {

@@ -1,9 +1,10 @@
-"""New-user findings on datasets and bags (issue 12's survival of other tools), each reproduced
-with real parts (a PyBullet recording, MCAP files, LeRobot's own modify_tasks) and failing before
-its fix: an `export --no-phase` bag's own metadata splits it; merge/select keep the recording
-details the append checks compare; select cannot write inside its source; an imported bag's
-torque is about the sensor origin, as every recorded dataset's; a dataset whose tasks LeRobot
-rewrote says how to recover; one-sponge options do not suggest 'all'."""
+"""Datasets and bags edited by other tools and by hapticlog's own (select, merge, import, LeRobot's
+modify_tasks) keep what hapticlog needs (issue 12), each checked with real parts (a PyBullet
+recording, MCAP files) and failing before its fix: an `export --no-phase` bag's own metadata
+splits it; merge/select keep the recording details the append checks compare; select cannot write
+inside its source; an imported bag's torque is about the sensor origin, as every recorded
+dataset's; a dataset whose tasks LeRobot rewrote says how to recover; one-sponge options do not
+suggest 'all'."""
 
 from __future__ import annotations
 

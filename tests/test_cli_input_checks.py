@@ -1,4 +1,8 @@
-"""Defects a new-user check of issues 15 and 10 found, each reproduced here (fails before its fix)."""
+"""The CLI's checks of its inputs before it makes anything (the safety box and start jump against
+the robot's limits, worker counts, displays, table heights, foreign info edits, out paths, sponge
+lists) and what a restart does with uncommitted episodes (complete ones recovered, incomplete ones
+discarded with one line). Each came from a new-user trial (issues 10 and 15) and failed before its
+fix."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Issue 25 item 6, MCAP import as a LeRobot/ROS user meets it, each finding run as the user types
+"""MCAP import's time base, kind and robot type as a LeRobot/ROS user meets them (issue 25 item 6), each run as the user types
 it (the real `hapticlog` CLI in a subprocess, or in-process for the refusals around it) on real
 MCAP files with ROS 2 schemas (mcap_ros2's writer with rosbag2's message definitions, or
 hapticlog's own `export mcap`), and each failing before its fix:
