@@ -24,7 +24,8 @@
 
 Each recorded frame: action = the commanded target sent in that period, then the observation
 measured at the end of the period: force = tared wrench (fx, fy, fz, tx, ty, tz), state = measured
-end-effector xyz. Only `send_action` / `get_observation` (and `reset_to_home`) are used.
+end-effector xyz. Only `send_action` / `get_observation` (and `reset_to_home`) are used, or the
+equivalent `frame` a caller passes (the simulated arm's `control_frame`).
 """
 
 from __future__ import annotations
@@ -35,13 +36,11 @@ from hapticlog.episode import (
     FPS,
     LATERAL_FRAMES,
     PRESS_FRAMES,
-    WRENCH_NAMES,
     Episode,
     exploration_phases,
-    xyz,
     xyz_action,
 )
-from hapticlog.robots.contact import PRESS_SPEED, start_exploration
+from hapticlog.robots.contact import PRESS_SPEED, Frame, robot_frame, start_exploration
 
 LATERAL_SPEED = 0.05  # m/s, along x
 LIFT_FRAMES = 10
@@ -75,19 +74,20 @@ def lift_targets(target: np.ndarray, z_contact: float) -> list[np.ndarray]:
     return out
 
 
-def explore(robot) -> Episode:
-    target, z_contact = start_exploration(robot)
-    n = PRESS_FRAMES + LATERAL_FRAMES
-    force = np.empty((n, 6))
-    state = np.empty((n, 3))
-    action = np.empty((n, 3))
-    for i in range(n):
+def explore(robot, frame: Frame | None = None) -> Episode:
+    """Steps 1-5 on `robot`; `frame` is its control period (hapticlog.robots.contact.Frame), by
+    default `send_action` then `get_observation`. The recorder's workers pass the simulated arm's
+    `control_frame`: the same values without a dict per call (docs/benchmarks.md)."""
+    frame = frame or robot_frame(robot)
+    target, z_contact = start_exploration(robot, frame)
+    sent, measured = [], []
+    for i in range(PRESS_FRAMES + LATERAL_FRAMES):
         advance_exploration(target, i)
-        sent = _act(robot, target)
-        obs = robot.get_observation()
-        action[i] = xyz(sent)
-        state[i] = xyz(obs)
-        force[i] = [obs[k] for k in WRENCH_NAMES]
+        a, o = frame(target)
+        sent.append(a)
+        measured.append(o)
     for lift in lift_targets(target, z_contact):
         _act(robot, lift)
-    return Episode(force, state, action, exploration_phases())
+    # One conversion per episode, not one row assignment per frame; float64 as the rows were.
+    obs = np.array(measured, dtype=float)
+    return Episode(obs[:, 3:], obs[:, :3], np.array(sent, dtype=float), exploration_phases())

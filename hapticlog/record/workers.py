@@ -37,7 +37,7 @@ def explore_sponge(robot, seed: int, index: int) -> Episode:
     from hapticlog.record.exploration import explore
 
     robot.set_sponge(random_sponge(seed, index))
-    return explore(robot)
+    return explore(robot, robot.control_frame)  # the same values as the dict API, ~1/3 of its cost
 
 
 def _worker_explore(task: tuple[int, int]) -> tuple[int, Episode]:

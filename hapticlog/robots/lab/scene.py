@@ -167,6 +167,10 @@ class LabScene:
         """The tared sensor reading at the end of the last control period."""
         return self._reading - self._tare
 
+    def measure(self) -> tuple[float, ...]:
+        """`tcp_position()` then `wrench()` as 9 floats."""
+        return (*self._tcp.tolist(), *(self._reading - self._tare).tolist())
+
     def contact_wrench_truth(self) -> np.ndarray:
         """The true wrench on the sponge at the end of the last period (what a hand would feel)."""
         return self._truth.copy()

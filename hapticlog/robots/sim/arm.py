@@ -33,7 +33,8 @@ Sim-only extras: `set_sponge(sponge)`, `reset_to_home()` (exact, deterministic r
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -95,9 +96,10 @@ class ArmScene(Protocol):
     def home_position(self) -> np.ndarray: ...
     def set_sponge(self, stiffness: float, lateral_friction: float, spinning_friction: float) -> None: ...
     def reset_to_home(self) -> None: ...
-    def step(self, target: np.ndarray) -> None: ...
+    def step(self, target: np.ndarray | Sequence[float]) -> None: ...
     def tcp_position(self) -> np.ndarray: ...
     def wrench(self) -> np.ndarray: ...
+    def measure(self) -> tuple[float, ...]: ...  # tcp_position() then wrench(), as 9 floats
     def close(self) -> None: ...
 
 
@@ -165,9 +167,7 @@ class SimArm(ArmFeatures, NeedsNoCalibration):
 
     # -- I/O -------------------------------------------------------------------------------------
     def _measure(self) -> dict[str, float]:
-        s = self._scene()
-        vals = np.concatenate([s.tcp_position(), s.wrench()]).tolist()
-        return dict(zip(_OBS, vals, strict=True))
+        return dict(zip(_OBS, self._scene().measure(), strict=True))
 
     def _felt(self) -> dict[str, float]:
         """What the kinaesthetic hand feels: here the measurement itself (the lab arm overrides it)."""
@@ -188,6 +188,19 @@ class SimArm(ArmFeatures, NeedsNoCalibration):
         target = action_xyz(action)
         s.step(target)
         return dict(zip(_POS, target.tolist(), strict=True))
+
+    def control_frame(self, target) -> tuple[tuple[float, float, float], tuple[float, ...]]:
+        """`send_action` of the position `target` (a 3-sequence, m) then `get_observation`, as the
+        values sent (x, y, z) and measured (OBSERVATION_NAMES' order), without building either dict:
+        the recorder's exploration loop (hapticlog.record.exploration) runs on it. Position control only."""
+        s = self._scene()
+        if self._follower is not None:
+            raise HapticlogError("the arm is in kinaesthetic (gravity-compensation) mode and takes no commands")
+        sent = (float(target[0]), float(target[1]), float(target[2]))
+        if not all(map(math.isfinite, sent)):
+            raise HapticlogError(f"action {list(sent)} is not finite")
+        s.step(sent)
+        return sent, s.measure()
 
     # -- sim-only extras -------------------------------------------------------------------------
     def set_sponge(self, sponge: Sponge) -> None:

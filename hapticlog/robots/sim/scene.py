@@ -60,6 +60,7 @@ IK_ITERATIONS = 5
 IK_CACHE_SIZE = 200_000
 DOWN = p.getQuaternionFromEuler([math.pi, 0.0, 0.0])  # sponge face pointing at the table
 _ARM_JOINTS = list(range(N_ARM_JOINTS))
+_MEASURED_LINKS = (TCP_LINK, FT_JOINT)  # measure(): the end-effector point and the sensor's orientation
 _HOME_SEED = (0.0, 0.5, 0.0, -1.6, 0.0, 1.0, 0.0)
 
 
@@ -141,8 +142,8 @@ class WipingScene:
         self._ik_robot = load_robot(self._ik_client)
         self._clear_ik_cache()
         self._tare = np.zeros(6)
-        self._com_offset = np.array([0.0, 0.0, SPONGE_SIZE[2] / 2])  # sponge COM in the sensor frame
-        self._target = self.home_position.copy()
+        self._com_offset_z = SPONGE_SIZE[2] / 2  # the sponge's COM in the sensor frame: (0, 0, this)
+        self._target = tuple(self.home_position.tolist())
         self.reset_to_home()
 
     def _set_ik_seed(self, q) -> None:
@@ -209,11 +210,12 @@ class WipingScene:
             positionGains=self._kp,
             physicsClientId=c,
         )
-        self._target = self.home_position.copy()
+        self._target = tuple(self.home_position.tolist())
         self._ik_node = 0
         self._set_iterations(SOLVER_ITERATIONS)
         for _ in range(self.substeps):
             p.stepSimulation(physicsClientId=c)
+        self._read_ft()
         self.tare()
 
     def step(self, target) -> None:
@@ -221,7 +223,7 @@ class WipingScene:
         10 ms control period (`substeps` physics steps)."""
         c = self.client
         tx, ty, tz = float(target[0]), float(target[1]), float(target[2])
-        self._target = np.array((tx, ty, tz))
+        self._target = (tx, ty, tz)
         # IK is a pure function of (seed joints, target); the seed is the previous commanded solution.
         # Memoise it on (previous solution's node, target): exploration paths repeat exactly across
         # episodes, so they are solved once; any other path is solved as usual. Results are identical
@@ -255,10 +257,17 @@ class WipingScene:
             positionGains=self._kp,
             physicsClientId=c,
         )
-        fn = abs(p.getJointState(self.robot, FT_JOINT, physicsClientId=c)[2][2])
+        fn = abs(self._ft[2])  # the sensor joint's reading after the previous period
         self._set_iterations(SOLVER_ITERATIONS_HARD if self.lateral_friction * fn > HARD_DRAG_N else SOLVER_ITERATIONS)
         for _ in range(self.substeps):
             p.stepSimulation(physicsClientId=c)
+        self._read_ft()
+
+    def _read_ft(self) -> None:
+        # The F/T joint's reaction wrench changes only when the scene steps (here and in
+        # reset_to_home), so it is read once after each period, for the next period's solver rule
+        # and for the measurement, instead of by both.
+        self._ft = p.getJointState(self.robot, FT_JOINT, physicsClientId=self.client)[2]
 
     def _set_iterations(self, n: int) -> None:
         if n != self._iterations:
@@ -280,11 +289,22 @@ class WipingScene:
         """Measured end-effector point (centre of the sponge's contact face), world, m."""
         return np.array(p.getLinkState(self.robot, TCP_LINK, physicsClientId=self.client)[4])
 
+    def measure(self) -> tuple[float, ...]:
+        """`tcp_position()` then `wrench()` as 9 floats (x, y, z, fx, fy, fz, tx, ty, tz), the same
+        values, from one PyBullet call and no arrays: the arm reads this every control period."""
+        tcp, sensor = p.getLinkStates(self.robot, _MEASURED_LINKS, physicsClientId=self.client)
+        w, t = self._wrench_values(sensor[5]), self._tare_values
+        return (*tcp[4], w[0] - t[0], w[1] - t[1], w[2] - t[2], w[3] - t[3], w[4] - t[4], w[5] - t[5])
+
     def _raw_wrench_world(self) -> np.ndarray:
-        c = self.client
-        fx, fy, fz, mx, my, mz = p.getJointState(self.robot, FT_JOINT, physicsClientId=c)[2]
         # Link states are refreshed by every stepSimulation; reset_to_home steps before taring.
-        r = p.getMatrixFromQuaternion(p.getLinkState(self.robot, FT_JOINT, physicsClientId=c)[5])
+        orientation = p.getLinkState(self.robot, FT_JOINT, physicsClientId=self.client)[5]
+        return np.array(self._wrench_values(orientation))
+
+    def _wrench_values(self, orientation) -> tuple[float, float, float, float, float, float]:
+        """The untared wrench on the sponge in world axes, the sensor link's world orientation given."""
+        fx, fy, fz, mx, my, mz = self._ft
+        r = p.getMatrixFromQuaternion(orientation)
         # PyBullet reports the wrench the parent (flange) applies on the child (sponge), in the
         # child's axes, torque about the child's centre of mass (measured: it matches the contact
         # points' moment about the COM, not about the joint). Quasi-statically the environment's
@@ -293,22 +313,21 @@ class WipingScene:
         Fx = -(r[0] * fx + r[1] * fy + r[2] * fz)
         Fy = -(r[3] * fx + r[4] * fy + r[5] * fz)
         Fz = -(r[6] * fx + r[7] * fy + r[8] * fz)
-        h = self._com_offset[2]
+        h = self._com_offset_z
         ox, oy, oz = r[2] * h, r[5] * h, r[8] * h  # com - o in world axes
-        return np.array(
-            (
-                Fx,
-                Fy,
-                Fz,
-                -(r[0] * mx + r[1] * my + r[2] * mz) + oy * Fz - oz * Fy,
-                -(r[3] * mx + r[4] * my + r[5] * mz) + oz * Fx - ox * Fz,
-                -(r[6] * mx + r[7] * my + r[8] * mz) + ox * Fy - oy * Fx,
-            )
+        return (
+            Fx,
+            Fy,
+            Fz,
+            -(r[0] * mx + r[1] * my + r[2] * mz) + oy * Fz - oz * Fy,
+            -(r[3] * mx + r[4] * my + r[5] * mz) + oz * Fx - ox * Fz,
+            -(r[6] * mx + r[7] * my + r[8] * mz) + ox * Fy - oy * Fx,
         )
 
     def tare(self) -> None:
         """Zero the F/T sensor at the current (contact-free) reading, as a real sensor is tared."""
         self._tare = self._raw_wrench_world()
+        self._tare_values = tuple(self._tare.tolist())
 
     def wrench(self) -> np.ndarray:
         """Tared wrench (fx, fy, fz, tx, ty, tz) BY the environment ON the sponge, world axes."""
@@ -316,7 +335,7 @@ class WipingScene:
 
     @property
     def target(self) -> np.ndarray:
-        return self._target.copy()
+        return np.array(self._target, dtype=float)
 
     def contact_wrench_truth(self) -> np.ndarray:
         """Ground-truth contact force on the sponge summed from PyBullet's contact points (world),
