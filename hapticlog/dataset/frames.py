@@ -9,7 +9,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from hapticlog.dataset.labels import SPONGE_KEYS, sponge_values
-from hapticlog.dataset.lerobot_format import episode_stats_fast, flatten_dict
+from hapticlog.dataset.lerobot_format import episode_stats_fast
 from hapticlog.episode import ACTION_KEY, FORCE_KEY, FPS, PHASES, STATE_KEY, Episode
 from hapticlog.sponges import Sponge
 
@@ -60,7 +60,8 @@ def frames_and_rows(
             "dataset_from_index": frame,
             "dataset_to_index": frame + n,
         }
-        row.update({k: np.asarray(v).tolist() for k, v in flatten_dict({"stats": stats}).items()})
+        # flatten_dict({"stats": stats})'s keys, in its order, without its recursion per episode
+        row.update({f"stats/{key}/{name}": v.tolist() for key, st in stats.items() for name, v in st.items()})
         row["meta/episodes/chunk_index"] = chunk
         row["meta/episodes/file_index"] = file
         rows.append(row)

@@ -187,10 +187,20 @@ def episode_stats_fast(buffer: dict[str, np.ndarray]) -> dict[str, dict[str, np.
     reaches q*n; the exact `inverted_cdf` quantile is the same rule without the binning, so the two
     agree to within a histogram bin (tests/test_dataset.py checks it).
     """
-    out = {}
-    for key, values in buffer.items():
-        x = values.reshape(len(values), -1).astype(np.float64)
-        q = np.quantile(x, STAT_QUANTILES, axis=0, method="inverted_cdf")
+    xs = {key: values.reshape(len(values), -1).astype(np.float64) for key, values in buffer.items()}
+    # One quantile call for every feature's columns (numpy's per-call cost is most of it for 400
+    # frames); inverted_cdf selects an element of each column, so the values are those of the
+    # per-feature calls. The sums (mean, std) stay per feature, on the same arrays as before.
+    q_all = None
+    if len({len(x) for x in xs.values()}) == 1:  # else no common matrix (not one episode's frames)
+        q_all = np.quantile(np.concatenate(list(xs.values()), axis=1), STAT_QUANTILES, axis=0, method="inverted_cdf")
+    out, column = {}, 0
+    for key, x in xs.items():
+        if q_all is None:
+            q = np.quantile(x, STAT_QUANTILES, axis=0, method="inverted_cdf")
+        else:
+            q = q_all[:, column : column + x.shape[1]]
+        column += x.shape[1]
         out[key] = {
             "min": x.min(axis=0),
             "max": x.max(axis=0),
