@@ -6,11 +6,11 @@
 The reference (`bare_physics`) is the physics the recording cannot do without, per episode: the
 scene's reset (joints home, a collision pass, one settling period, the tare), then for every 10 ms
 frame of the same commanded path (first-contact search, 200 press + 200 lateral frames, 10 lift
-frames) the inverse kinematics on the kinematic twin seeded with the previous solution (memoised
-on that solution and the target, as the scene does: episodes repeat their paths, and one IK call
-costs about a third of the period's physics), the servo targets, the solver-iteration rule, 3 physics substeps and one F/T joint reading; nothing else (no
-observation dicts, no end-effector pose, no sensor frame transform outside the contact search, no
-episode arrays, no writer). It commands exactly the targets the recording does (`main` checks this),
+frames) the inverse kinematics on the kinematic twin seeded with the previous solution (memoised on
+that solution and the target, as the scene does: episodes repeat their paths, and one IK call costs
+about a third of the period's physics), the servo targets, the solver-iteration rule, 3 physics
+substeps and one F/T joint reading; nothing else (no observation dicts, no end-effector pose, no
+sensor frame transform outside the contact search, no episode arrays, no writer). It commands exactly the targets the recording does (`main` checks this),
 so it simulates the same contacts with the same solver work. `recording` is `record_exploration`
 into a temporary dataset: the path of `hapticlog record explore`. `simulation` is
 `explore_episodes` alone (everything but the writer). Each function takes (episodes, workers, seed)
