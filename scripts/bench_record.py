@@ -26,6 +26,7 @@ from hapticlog.record.workers import explore_episodes
 
 
 def bare_simulation(n: int, workers: int, seed: int) -> float:
+    """The same episodes simulated by the same worker pool, nothing written; returns seconds."""
     t0 = time.perf_counter()
     count = sum(1 for _ in explore_episodes(seed, range(n), workers))
     assert count == n
@@ -60,6 +61,26 @@ def write_stock(root: Path, episodes) -> float:
     return time.perf_counter() - t0
 
 
+def record_seconds(root: Path, n: int, workers: int, seed: int) -> float:
+    """`record_exploration` of `n` episodes into `root`, timed; the dataset is checked complete."""
+    t0 = time.perf_counter()
+    summary = record_exploration(root, n, seed, workers=workers)
+    seconds = time.perf_counter() - t0
+    assert summary.total == n
+    return seconds
+
+
+def write_comparison(recorded: Path, tmp: Path, k: int) -> tuple[float, float]:
+    """The write path alone on the first `k` episodes of the dataset at `recorded`: seconds of
+    hapticlog's writer and of LeRobot's stock add_frame + save_episode, written under `tmp`."""
+    import datasets
+
+    datasets.disable_progress_bars()  # the stock path's per-episode map() bars would flood the output
+    ds = HapticDataset.open(recorded)
+    eps = [ds.episode(i) for i in range(k)]
+    return write_ours(tmp / "ours", eps, ds.sponges[:k]), write_stock(tmp / "stock", eps)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=1000)
@@ -68,23 +89,14 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path, help="also write the figures here")
     args = parser.parse_args()
-    import datasets
-
-    datasets.disable_progress_bars()  # the stock path's per-episode map() bars would flood the output
     # warm-up: imports and one pool start, so neither side pays them
     bare_simulation(4, args.workers, args.seed)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         t_bare = bare_simulation(args.episodes, args.workers, args.seed)
-        t0 = time.perf_counter()
-        summary = record_exploration(tmp / "rec", args.episodes, args.seed, workers=args.workers)
-        t_rec = time.perf_counter() - t0
-        assert summary.total == args.episodes
-        ds = HapticDataset.open(tmp / "rec")
+        t_rec = record_seconds(tmp / "rec", args.episodes, args.workers, args.seed)
         k = min(args.stock_episodes, args.episodes)
-        eps = [ds.episode(i) for i in range(k)]
-        t_ours = write_ours(tmp / "ours", eps, ds.sponges[:k])
-        t_stock = write_stock(tmp / "stock", eps)
+        t_ours, t_stock = write_comparison(tmp / "rec", tmp, k)
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
         assert LeRobotDataset("bench/rec", root=tmp / "rec").num_episodes == args.episodes

@@ -38,49 +38,64 @@ def _adam_seconds(n_params: int, steps: int) -> float:
     return (time.process_time() - t) / steps
 
 
-def main() -> None:
-    import torch
-
+def measure(epochs: int = 200, say=print) -> dict:
+    """CPU seconds of one primary replicate's step 2 (scaled from `epochs` to the cell's 10 000),
+    per stack and in all, and of the fused Adam step alone; one thread, restored afterwards."""
     from hapticlog.study import lab_models
     from hapticlog.study.cells import PRIMARY
+    from hapticlog.train.core import torch_threads
 
+    config = dataclasses.replace(lab_models.policy_config(PRIMARY), lfd_epochs=epochs)
+    rng = np.random.default_rng(0)
+    L = config.latent_dim
+    scale = PRIMARY.lfd_epochs / epochs
+    stacks = []
+    say(f"primary cell, step 2 per replicate ({PRIMARY.lfd_epochs} epochs, measured over {epochs}):")
+    with torch_threads(1):
+        for joint, k in ((False, 32), (True, 8)):
+            width = config.exploration_dim if joint else 2 * L
+            jobs = [
+                {
+                    "x": rng.random((6 + 2 * (i % 2), width), dtype=np.float32),
+                    "y": rng.random((6 + 2 * (i % 2), config.motion_dim), dtype=np.float32),
+                    "seed": i,
+                }
+                for i in range(k)
+            ]
+            lab_models.train_decoders(dataclasses.replace(config, lfd_epochs=5), jobs[:1], joint)  # warm-up
+            t = time.process_time()
+            policies, _ = lab_models.train_decoders(config, jobs, joint)
+            seconds = (time.process_time() - t) * scale
+            parts = ("motion_decoder", "encoder") if joint else ("motion_decoder",)
+            n = k * sum(p.numel() for part in parts for p in getattr(policies[0], part).parameters())
+            adam = _adam_seconds(n, 100) * PRIMARY.lfd_epochs
+            kind = "joint baselines (encoder and decoder)" if joint else "frozen-encoder decoders"
+            stacks.append({"kind": kind, "models": k, "parameters": n // k, "cpu_s": seconds, "adam_cpu_s": adam})
+            say(
+                f"  {k} {kind}, {n // k} trained parameters each: {seconds:.0f} CPU-s, of which fused Adam alone {adam:.0f} s"
+            )
+    total = sum(s["cpu_s"] for s in stacks)
+    adam_total = sum(s["adam_cpu_s"] for s in stacks)
+    return {
+        "epochs_measured": epochs,
+        "stacks": stacks,
+        "cpu_s": total,
+        "adam_cpu_s": adam_total,
+        # the cell's 20 replicates, CORES at a time, step 2 alone
+        "cell_minutes": REPLICATES * total / CORES / 60,
+        "cell_adam_minutes": REPLICATES * adam_total / CORES / 60,
+    }
+
+
+def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("epochs", nargs="?", type=int, default=200)
     args = parser.parse_args()
-    torch.set_num_threads(1)
-    config = dataclasses.replace(lab_models.policy_config(PRIMARY), lfd_epochs=args.epochs)
-    rng = np.random.default_rng(0)
-    L = config.latent_dim
-    scale = PRIMARY.lfd_epochs / args.epochs
-    total, adam_total = 0.0, 0.0
-    print(f"primary cell, step 2 per replicate ({PRIMARY.lfd_epochs} epochs, measured over {args.epochs}):")
-    for joint, k in ((False, 32), (True, 8)):
-        width = config.exploration_dim if joint else 2 * L
-        jobs = [
-            {
-                "x": rng.random((6 + 2 * (i % 2), width), dtype=np.float32),
-                "y": rng.random((6 + 2 * (i % 2), config.motion_dim), dtype=np.float32),
-                "seed": i,
-            }
-            for i in range(k)
-        ]
-        lab_models.train_decoders(dataclasses.replace(config, lfd_epochs=5), jobs[:1], joint)  # warm-up
-        t = time.process_time()
-        policies, _ = lab_models.train_decoders(config, jobs, joint)
-        seconds = (time.process_time() - t) * scale
-        parts = ("motion_decoder", "encoder") if joint else ("motion_decoder",)
-        n = k * sum(p.numel() for part in parts for p in getattr(policies[0], part).parameters())
-        adam = _adam_seconds(n, 100) * PRIMARY.lfd_epochs
-        total, adam_total = total + seconds, adam_total + adam
-        kind = "joint baselines (encoder and decoder)" if joint else "frozen-encoder decoders"
-        print(
-            f"  {k} {kind}, {n // k} trained parameters each: {seconds:.0f} CPU-s, of which fused Adam alone {adam:.0f} s"
-        )
-    wall = REPLICATES * total / CORES / 60
-    print(f"  in all {total:.0f} CPU-s (fused Adam alone {adam_total:.0f} s)")
+    m = measure(args.epochs)
+    print(f"  in all {m['cpu_s']:.0f} CPU-s (fused Adam alone {m['adam_cpu_s']:.0f} s)")
     print(
-        f"{REPLICATES} replicates on {CORES} cores: step 2 alone {wall:.0f} min, its optimiser alone "
-        f"{REPLICATES * adam_total / CORES / 60:.0f} min (issue 13's target: {TARGET_MIN} min for everything)"
+        f"{REPLICATES} replicates on {CORES} cores: step 2 alone {m['cell_minutes']:.0f} min, its optimiser alone "
+        f"{m['cell_adam_minutes']:.0f} min (issue 13's target: {TARGET_MIN} min for everything)"
     )
 
 

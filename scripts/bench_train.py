@@ -122,47 +122,76 @@ def bench_batched(enc, fd, md, K: int, epochs: int, repeats: int = 3) -> None:
     )
 
 
+def import_seconds() -> float:
+    """Import what training needs (torch, LeRobot's policy factory, the policy plugin), timed; a
+    second call in the same process costs nothing."""
+    t0 = time.perf_counter()
+    import lerobot.policies.factory  # noqa: F401
+    import matplotlib.pyplot  # noqa: F401
+
+    import hapticlog.train.api  # noqa: F401
+    import lerobot_policy_haptic_lfd  # noqa: F401
+
+    return time.perf_counter() - t0
+
+
+def measure_steps(d: str) -> dict:
+    """Step 1 (1000 explorations, 200 epochs) then step 2 (8 demonstrations, 10000 epochs) on the
+    synthetic data, checkpoints under `d`: wall and training-loop seconds and the first and last
+    losses of each. Returns the figures and the step-1 checkpoint (for the batched comparison)."""
+    from hapticlog.train.api import pretrain, train_lfd
+
+    f, _ = synthetic(1000, 0)
+    fd, md = synthetic(8, 1)
+    t0 = time.perf_counter()
+    enc = pretrain(f, f"{d}/enc", epochs=200, seed=0, progress=False)
+    w1 = time.perf_counter() - t0
+    h1 = json.loads((enc / "loss_history.json").read_text())
+    t0 = time.perf_counter()
+    lfd = train_lfd(enc, fd, md, f"{d}/lfd", epochs=10000, seed=0, progress=False)
+    w2 = time.perf_counter() - t0
+    h2 = json.loads((lfd / "loss_history.json").read_text())
+    return {
+        "encoder": enc,
+        "step1_wall_s": w1,
+        "step1_loop_s": h1["train_seconds_batch"],
+        "step1_loss": (h1["loss"]["loss"][0], h1["loss"]["loss"][-1]),
+        "step2_wall_s": w2,
+        "step2_loop_s": h2["train_seconds_batch"],
+        "step2_mse": (h2["loss"]["motion_mse"][0], h2["loss"]["motion_mse"][-1]),
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--batched", type=int, default=0, help="also time K step-2 models trained together")
     ap.add_argument("--epochs-batched", type=int, default=2000, help="epochs of the batched comparison")
     ap.add_argument("--only-batched", action="store_true", help="skip the single-model timings")
     args = ap.parse_args()
-    t0 = time.perf_counter()
-    import lerobot.policies.factory  # noqa: F401
-    import matplotlib.pyplot  # noqa: F401
+    print(f"imports: {import_seconds():.1f} s")
+    from hapticlog.train.api import pretrain
 
-    import lerobot_policy_haptic_lfd  # noqa: F401
-    from hapticlog.train.api import pretrain, train_lfd
-
-    print(f"imports: {time.perf_counter() - t0:.1f} s")
-    f, _ = synthetic(1000, 0)
-    fd, md = synthetic(8, 1)
     with tempfile.TemporaryDirectory() as d:
         if args.only_batched:
+            f, _ = synthetic(1000, 0)
+            fd, md = synthetic(8, 1)
             enc = pretrain(f, f"{d}/enc", epochs=2, seed=0, progress=False)
             bench_batched(enc, fd, md, args.batched, args.epochs_batched)
             return
-        t0 = time.perf_counter()
-        enc = pretrain(f, f"{d}/enc", epochs=200, seed=0, progress=False)
-        w1 = time.perf_counter() - t0
-        h1 = json.loads((enc / "loss_history.json").read_text())
-        t0 = time.perf_counter()
-        lfd = train_lfd(enc, fd, md, f"{d}/lfd", epochs=10000, seed=0, progress=False)
-        w2 = time.perf_counter() - t0
-        h2 = json.loads((lfd / "loss_history.json").read_text())
+        m = measure_steps(d)
+        w1, w2 = m["step1_wall_s"], m["step2_wall_s"]
         print(
             f"step 1: 1000 explorations x 200 epochs (batch 32, {200 * 32} Adam steps): "
-            f"wall {w1:.1f} s (training loop {h1['train_seconds_batch']:.1f} s), "
-            f"loss {h1['loss']['loss'][0]:.1f} -> {h1['loss']['loss'][-1]:.1f}"
+            f"wall {w1:.1f} s (training loop {m['step1_loop_s']:.1f} s), "
+            f"loss {m['step1_loss'][0]:.1f} -> {m['step1_loss'][1]:.1f}"
         )
         print(
-            f"step 2: 8 demos x 10000 epochs: wall {w2:.1f} s (training loop {h2['train_seconds_batch']:.1f} s), "
-            f"mse {h2['loss']['motion_mse'][0]:.4f} -> {h2['loss']['motion_mse'][-1]:.5f}"
+            f"step 2: 8 demos x 10000 epochs: wall {w2:.1f} s (training loop {m['step2_loop_s']:.1f} s), "
+            f"mse {m['step2_mse'][0]:.4f} -> {m['step2_mse'][1]:.5f}"
         )
         print(f"step 1 + step 2 wall: {w1 + w2:.1f} s (target < 60 s)")
         if args.batched:
-            bench_batched(enc, fd, md, args.batched, args.epochs_batched)
+            bench_batched(m["encoder"], *synthetic(8, 1), args.batched, args.epochs_batched)
 
 
 if __name__ == "__main__":

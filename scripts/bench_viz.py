@@ -71,21 +71,34 @@ def time_loop(ep: Episode, path: Path) -> float:
     return time.perf_counter() - t0
 
 
+def measure(frames: int = 2400, repeats: int = 5) -> dict:
+    """Both sides on one synthetic episode, after a warm-up of each: seconds of every run and the
+    .rrd sizes in bytes."""
+    ep = synthetic_episode(frames)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        time_columns(ep.slice(0, 10), tmp / "warm_cols.rrd")
+        time_loop(ep.slice(0, 10), tmp / "warm_loop.rrd")
+        cols = [time_columns(ep, tmp / f"cols{i}.rrd") for i in range(repeats)]
+        loop = [time_loop(ep, tmp / f"loop{i}.rrd") for i in range(repeats)]
+        return {
+            "columns_s": cols,
+            "loop_s": loop,
+            "columns_median_s": statistics.median(cols),
+            "loop_median_s": statistics.median(loop),
+            "rrd_bytes_columns": (tmp / "cols0.rrd").stat().st_size,
+            "rrd_bytes_loop": (tmp / "loop0.rrd").stat().st_size,
+        }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=2400)
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
-    ep = synthetic_episode(args.frames)
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        time_columns(ep.slice(0, 10), tmp / "warm_cols.rrd")
-        time_loop(ep.slice(0, 10), tmp / "warm_loop.rrd")
-        cols = [time_columns(ep, tmp / f"cols{i}.rrd") for i in range(args.repeats)]
-        loop = [time_loop(ep, tmp / f"loop{i}.rrd") for i in range(args.repeats)]
-        size_cols = (tmp / "cols0.rrd").stat().st_size
-        size_loop = (tmp / "loop0.rrd").stat().st_size
-    c, lp = statistics.median(cols), statistics.median(loop)
+    m = measure(args.frames, args.repeats)
+    cols, loop, size_cols, size_loop = m["columns_s"], m["loop_s"], m["rrd_bytes_columns"], m["rrd_bytes_loop"]
+    c, lp = m["columns_median_s"], m["loop_median_s"]
     print(f"episode: {args.frames} frames, median of {args.repeats} runs each (after warm-up)")
     print(f"send_columns (log_episode): {c * 1e3:9.2f} ms   (min {min(cols) * 1e3:.2f})  rrd {size_cols / 1e3:.0f} kB")
     print(
