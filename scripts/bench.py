@@ -43,13 +43,14 @@ EPISODES_PER_S = 14.1  # one simulation process (docs/benchmarks.md, bench_sim.p
 
 @dataclasses.dataclass(frozen=True)
 class Sizes:
-    episodes: int = 1000  # recorded and simulated bare, per recording row
+    episodes: int = 500  # recorded and simulated bare, per round of a recording row
+    rounds: int = 2  # of bare then recording, alternating; each side's best counts
     stock_episodes: int = 100  # written by both writers
     viz_repeats: int = 5  # of a 2400-frame episode, each side
     step2_epochs: int = 200  # measured, scaled to the cell's 10 000
 
 
-QUICK = Sizes(episodes=200, stock_episodes=20, viz_repeats=3, step2_epochs=50)
+QUICK = Sizes(episodes=100, stock_episodes=20, viz_repeats=3, step2_epochs=50)
 
 
 @dataclasses.dataclass
@@ -83,14 +84,20 @@ def measure_record(workers: int) -> Callable[[Run, str], Row]:
     def measure(run: Run, command: str) -> Row:
         n = run.sizes.episodes
         bare_physics(4, workers, SEED)  # warm-up: imports and one pool start, so neither side pays them
-        t_bare = bare_physics(n, workers, SEED)
-        run.recorded = run.tmp / f"record-{workers}w"
-        t_rec = record_seconds(run.recorded, n, workers, SEED)
-        run.raw[f"record-{workers}w"] = {"episodes": n, "workers": workers, "bare_s": t_bare, "record_s": t_rec}
+        # alternating rounds, best of each side: on a shared machine one pass of each, one after the
+        # other, gave ratios from 0.83 to 1.57 for the same code as the neighbours' load came and went
+        bare, rec = [], []
+        for i in range(run.sizes.rounds):
+            bare.append(bare_physics(n, workers, SEED))
+            run.recorded = run.tmp / f"record-{workers}w-{i}"
+            rec.append(record_seconds(run.recorded, n, workers, SEED))
+        t_bare, t_rec = min(bare), min(rec)
+        run.raw[f"record-{workers}w"] = {"episodes": n, "workers": workers, "bare_s": bare, "record_s": rec}
         return Row(
             id=f"record-{workers}w",
             what=f"`hapticlog record explore` (`record_exploration`), {n} episodes, "
-            + ("1 worker" if workers == 1 else f"{workers} workers"),
+            + ("1 worker" if workers == 1 else f"{workers} workers")
+            + f", best of {run.sizes.rounds} alternating rounds",
             figure=n / t_rec,
             anchor=n / t_bare,
             unit="episodes/s",
@@ -233,8 +240,8 @@ def study_estimate(cell_name: str, workers: int) -> float:
 # In the order they run: the recordings fork worker pools before torch is imported; the writer
 # reuses the last recording; the two subprocess rows last.
 BENCHES: dict[str, Bench] = {
-    "record-1w": Bench(lambda s: 2 * s.episodes / EPISODES_PER_S, measure_record(1), True),
-    "record-2w": Bench(lambda s: 2 * s.episodes / (2 * EPISODES_PER_S), measure_record(2), True),
+    "record-1w": Bench(lambda s: 2 * s.rounds * s.episodes / EPISODES_PER_S, measure_record(1), True),
+    "record-2w": Bench(lambda s: 2 * s.rounds * s.episodes / (2 * EPISODES_PER_S), measure_record(2), True),
     "writer": Bench(lambda s: 0.33 * s.stock_episodes, measure_writer, True),  # the stock side: 325 ms/episode
     "rerun": Bench(lambda s: 1.8 * (s.viz_repeats + 1), measure_rerun, True),
     "train": Bench(lambda s: 35.0, measure_train, False),  # ~15 s of imports + 18 s (docs/benchmarks.md)
