@@ -29,8 +29,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 # The recording rows' anchor, (episodes, workers, seed) -> seconds; its docstring's first line goes
-# into the table. One line to change for scripts/bench_physics.py's bare-physics reference.
-from bench_record import bare_simulation as bare_physics
+# into the table: the physics alone, issue 26's reference (scripts/bench_physics.py).
+from bench_physics import bare_physics
 from bench_record import record_seconds, write_comparison
 from bench_table import Row, replace_section
 
