@@ -5,7 +5,7 @@ decoders per replicate, 20 replicates on 2 cores, as pre-registered).
     .venv/bin/python scripts/bench_step2.py [EPOCHS]
 
 Trains the replicate's step-2 models on random data of the study's shapes, stacked as the study
-stacks them (hapticlog.study.lab_models.generate_all: the 32 frozen-encoder decoders of the 4 splits in
+stacks them (hapticlog.study.registered.models.generate_all: the 32 frozen-encoder decoders of the 4 splits in
 one batched loop, the 8 joint baselines in another; 6 or 8 demonstrations each; one thread, as each
 study worker runs), and reports CPU seconds per replicate at 10 000 epochs. Beside it, torch's fused
 Adam step alone on the same number of parameters: a part that a faster forward and backward pass
@@ -41,8 +41,8 @@ def _adam_seconds(n_params: int, steps: int) -> float:
 def main() -> None:
     import torch
 
-    from hapticlog.study import lab_models
-    from hapticlog.study.cells import PRIMARY
+    from hapticlog.study.registered import models as lab_models
+    from hapticlog.study.registered.cells import PRIMARY
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("epochs", nargs="?", type=int, default=200)

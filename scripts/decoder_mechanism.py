@@ -7,7 +7,7 @@ acceleration, and how many of them the replay plan check refuses.
         [--json PATH] [--from-json PATH]
 
 Data. Registration 1's replicate 0 (`CELLS["template"]`, `replicate_seeds(cell, 0)`: the replicate
-the independent review measured), made by the study's own code in hapticlog/study/lab_study.py and lab_models.py:
+the independent review measured), made by the study's own code in hapticlog/study/registered/replicate.py and models.py:
 `lab_robot` with the replicate's lab seed, `lab_data` (the 12 grid sponges' exploration and
 demonstration, trial 0; the 200 probe explorations are skipped: they are recorded after the grid, so
 the grid data are the same), per split the training demonstrations' statistics (`compute_stats`),
@@ -23,7 +23,7 @@ the split's test sponges: 20 test motions (stiffness splits 6 each, friction spl
 
 Training. The study's step 2: 10 000 epochs, full batch, Adam lr 1e-3, z sampled from the posterior
 (std 3e-7), dropout 0.1, the 4 splits' models in one batched `lfd_core` call (K = 4) with the
-posteriors given, as `lab_models.train_decoders` does (the study batched them with the other encoders'
+posteriors given, as `models.train_decoders` does (the study batched them with the other encoders'
 models, K = 32: see Checks). Options `lfd_core` has no argument for: zero-initialised output layer
 (the policies are built by `init_policies` and their output layer's weight, bias or both zeroed
 before `lfd_core`); weight decay (`lfd_loop` below: lfd_core's loop, same loss, noise streams and
@@ -273,7 +273,7 @@ def layer_inputs(state: dict, z: np.ndarray, hidden: bool) -> np.ndarray:
 
 
 def fit(config, jobs: list[dict], epochs: int, spec: Spec):
-    """Train the jobs' decoders (one per split) in one batch, as lab_models.train_decoders does. Returns the
+    """Train the jobs' decoders (one per split) in one batch, as models.train_decoders does. Returns the
     trained policies (eval mode), their motion decoders' initial state dicts and the loss history."""
     import torch
 
@@ -309,8 +309,8 @@ def fit(config, jobs: list[dict], epochs: int, spec: Spec):
 
 def make_data(say) -> dict:
     """Replicate 0's lab data of registration 1, by the study's code."""
-    from hapticlog.study import lab_study as ls
-    from hapticlog.study.cells import CELLS
+    from hapticlog.study.registered import replicate as ls
+    from hapticlog.study.registered.cells import CELLS
 
     cell = CELLS["template"]
     seeds = ls.replicate_seeds(cell, REPLICATE)
@@ -323,7 +323,7 @@ def make_data(say) -> dict:
 
 
 def config_for(cell, spec: Spec, epochs: int):
-    from hapticlog.study import lab_models as lm
+    from hapticlog.study.registered import models as lm
 
     extra = {} if spec.dropout is None else {"motion_decoder_dropout": spec.dropout}
     return lm.policy_config(dataclasses.replace(cell, architecture=spec.architecture, lfd_epochs=epochs), **extra)
@@ -333,9 +333,9 @@ def split_jobs(data: dict, config) -> list[dict]:
     """Per split: oracle posteriors of the training sponges, their scaled motions, the study's seed,
     the test sponges' latents, the motion statistics."""
     import lerobot_policy_haptic_lfd as plugin
-    from hapticlog.study import lab_models as lm
-    from hapticlog.study import lab_study as ls
     from hapticlog.study.config import split_sponges
+    from hapticlog.study.registered import models as lm
+    from hapticlog.study.registered import replicate as ls
 
     cell, lab, seeds = data["cell"], data["lab"], data["seeds"]
     L = config.latent_dim
@@ -378,7 +378,7 @@ def refusal(robot, motion: np.ndarray) -> str | None:
 
 def motion_rows(data: dict, motions: list[np.ndarray], sponges: list[str]) -> dict:
     """Peak speed, peak acceleration, refusal and motion RMSE of each motion (on its test sponge)."""
-    from hapticlog.study import lab_study as ls
+    from hapticlog.study.registered import replicate as ls
 
     cell, lab = data["cell"], data["lab"]
     index = {n: i for i, n in enumerate(ls.GRID_NAMES)}
@@ -395,8 +395,8 @@ def motion_rows(data: dict, motions: list[np.ndarray], sponges: list[str]) -> di
 
 
 def measure(data: dict, names: list[str], epochs: int, loop_check: bool, say) -> dict:
-    from hapticlog.study import lab_models as lm
-    from hapticlog.study import lab_study as ls
+    from hapticlog.study.registered import models as lm
+    from hapticlog.study.registered import replicate as ls
 
     cell, lab = data["cell"], data["lab"]
     trained: dict[tuple, dict] = {}
@@ -491,7 +491,7 @@ def study_record_check(report: dict) -> dict | None:
     rows = report["rows"]
     if "template" not in rows or not path.is_file():
         return None
-    from hapticlog.study.cells import CELLS
+    from hapticlog.study.registered.cells import CELLS
 
     recorded = json.loads(path.read_text())
     cell = {k: v for k, v in recorded["cell"].items() if k != "name"}

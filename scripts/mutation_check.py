@@ -51,9 +51,9 @@ class Mutation:
 SAFETY, METRICS, STATISTICS = (
     "hapticlog/replay/safety.py",
     "hapticlog/replay/metrics.py",
-    "hapticlog/study/statistics.py",
+    "hapticlog/study/registered/statistics.py",
 )
-LAB, RULE2 = "hapticlog/study/lab_study.py", "hapticlog/study/failure_rule.py"
+LAB, RULE2 = "hapticlog/study/registered/replicate.py", "hapticlog/study/registered/failure_rule.py"
 
 MUTATIONS = [
     # -- the safety checks (hapticlog/replay/safety.py)
@@ -121,7 +121,7 @@ MUTATIONS = [
         "t_v = dist / (fraction * limits.max_speed)",
         REPLAY,
     ),
-    # -- the RMS differences (hapticlog/replay/metrics.py, hapticlog/study/lab_study.py)
+    # -- the RMS differences (hapticlog/replay/metrics.py, hapticlog/study/registered/replicate.py)
     Mutation(
         "metrics: the normal-force RMSE on fy",
         METRICS,
@@ -158,7 +158,7 @@ MUTATIONS = [
         "w = slice(None)",
         REPLAY,
     ),
-    # -- the statistics (hapticlog/study/statistics.py, failure_rule.py)
+    # -- the statistics (hapticlog/study/registered/statistics.py, failure_rule.py)
     Mutation(
         "bootstrap: the last replicate never drawn",
         STATISTICS,

@@ -15,9 +15,10 @@ import json
 import sys
 from pathlib import Path
 
-from hapticlog.study import failure_rule, lab_report
-from hapticlog.study.cells import Cell
-from hapticlog.study.statistics import analyse
+from hapticlog.study.registered import failure_rule
+from hapticlog.study.registered import report as lab_report
+from hapticlog.study.registered.cells import Cell
+from hapticlog.study.registered.statistics import analyse
 
 
 def reanalyse(path: Path) -> dict:

@@ -113,6 +113,28 @@ def test_no_modules_import_each_other_in_a_circle():
     assert _cycles(_graph()) == []
 
 
+# The two studies, each a sub-package of study/; what both use sits directly in study/.
+STUDIES = ("hapticlog.study.registered", "hapticlog.study.previous")
+
+
+def _between_studies(graph: dict[str, set[str]]) -> list[str]:
+    def study_of(module: str) -> str | None:
+        return next((s for s in STUDIES if module == s or module.startswith(f"{s}.")), None)
+
+    return [
+        f"{mod} -> {dep}"
+        for mod, deps in graph.items()
+        for dep in deps
+        if study_of(mod) and study_of(dep) and study_of(mod) != study_of(dep)
+    ]
+
+
+def test_the_two_studies_do_not_import_each_other():
+    graph = _graph()
+    assert {s for s in STUDIES if any(m.startswith(f"{s}.") for m in graph)} == set(STUDIES)  # both are seen
+    assert _between_studies(graph) == []
+
+
 # The LeRobot plugin packages beside hapticlog, each its own distribution with a src layout.
 PLUGIN_PACKAGES = tuple(
     sorted(p for p in [*ROOT.glob("policies/*/src/*"), *ROOT.glob("plugins/*/src/*")] if (p / "__init__.py").is_file())
@@ -188,3 +210,9 @@ def test_the_checks_find_an_upward_import_and_a_cycle(tmp_path):
     ]
     ring = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
     assert _cycles(ring) == [["a", "b", "c"]]
+    shared = "hapticlog.study.config"
+    studies = {
+        "hapticlog.study.previous.x": {shared, "hapticlog.study.registered.y"},
+        "hapticlog.study.registered.y": {shared},
+    }
+    assert _between_studies(studies) == ["hapticlog.study.previous.x -> hapticlog.study.registered.y"]

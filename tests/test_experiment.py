@@ -9,7 +9,7 @@ import pytest
 
 from hapticlog.sponges import GRID
 from hapticlog.study.config import SPLITS, ExperimentConfig, split_sponges
-from hapticlog.study.pipeline import run_experiment
+from hapticlog.study.previous.pipeline import run_experiment
 
 
 def test_splits_are_the_papers_table_one():

@@ -1,4 +1,4 @@
-"""Registration 2's failure rule (hapticlog.study.failure_rule) on constructed replicate records
+"""Registration 2's failure rule (hapticlog.study.registered.failure_rule) on constructed replicate records
 whose right answer is known by construction, each case able to fail."""
 
 from __future__ import annotations
@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from hapticlog.study import failure_rule, statistics
-from hapticlog.study.cells import PRIMARY
 from hapticlog.study.config import split_sponges
+from hapticlog.study.registered import failure_rule, statistics
+from hapticlog.study.registered.cells import PRIMARY
 
 CELL = PRIMARY
 A = "pretrained_1000"

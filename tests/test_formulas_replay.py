@@ -2,7 +2,7 @@
 the workspace box at its bounds, speed and acceleration at their limits (finite differences at
 100 Hz, the norm of the 3-vector, the current position prepended), the force monitor's two limits,
 the approach's minimum-jerk bounds, every RMS difference of hapticlog.replay.metrics and the
-registered study's three endpoints (hapticlog.study.lab_study.endpoints).
+registered study's three endpoints (hapticlog.study.registered.replicate.endpoints).
 
 Numbers are chosen so the answer is exact or nearly so on paper; scripts/mutation_check.py applies
 one-line bugs to these formulas and expects this module to fail on each."""
@@ -264,14 +264,14 @@ def test_tracking_error_by_hand():
     assert t["max_m"] == pytest.approx(0.100, rel=1e-4)
 
 
-# -- the registered study's endpoints (lab_study.endpoints) --------------------------------------
+# -- the registered study's endpoints (replicate.endpoints) --------------------------------------
 
 
 def test_study_endpoints_by_hand():
     """Over the wipe frames from wipe_start (here 2 of 6 frames are left out): normal force (fz, N),
     z and xyz motion (mm) of the generated motion against the demonstration."""
-    from hapticlog.study.cells import PRIMARY
-    from hapticlog.study.lab_study import endpoints
+    from hapticlog.study.registered.cells import PRIMARY
+    from hapticlog.study.registered.replicate import endpoints
 
     cell = dataclasses.replace(PRIMARY, wipe_start=2)
     demo_state = np.tile([0.5, 0.0, 0.2], (6, 1))

@@ -1,4 +1,4 @@
-"""The pre-registered statistics (hapticlog.study.statistics, used by both registrations), each
+"""The pre-registered statistics (hapticlog.study.registered.statistics, used by both registrations), each
 pinned to a value worked by hand or by an independent computation (issue 24, item 2): Holm's
 adjusted p-values and levels, Hedges' g, the paired percentile bootstrap (which indices it draws,
 its interval and p against the exact bootstrap distribution enumerated over all n^n resamples,
@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from hapticlog.study import failure_rule
-from hapticlog.study import statistics as st
-from hapticlog.study.cells import BOOTSTRAP_SEED, PRIMARY
+from hapticlog.study.registered import failure_rule
+from hapticlog.study.registered import statistics as st
+from hapticlog.study.registered.cells import BOOTSTRAP_SEED, PRIMARY
 
 # -- Holm -----------------------------------------------------------------------------------------
 

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from hapticlog.errors import HapticlogError
-from hapticlog.study import statistics as st
-from hapticlog.study.cells import CELLS, GRID_CELLS, PRIMARY, TEMPLATE, get_cell
+from hapticlog.study.registered import statistics as st
+from hapticlog.study.registered.cells import CELLS, GRID_CELLS, PRIMARY, TEMPLATE, get_cell
 
 
 def test_holm_matches_the_step_down_procedure_by_hand():
@@ -130,7 +130,7 @@ def test_experiment_cli_refuses_mixed_flags_and_unknown_configurations(tmp_path)
 
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
-    from hapticlog.study.runner import run_cell
+    from hapticlog.study.registered.runner import run_cell
 
     out = tmp_path_factory.mktemp("smoke")
     lines: list[str] = []
@@ -176,7 +176,7 @@ def test_smoke_study_runs_every_model_and_control_with_playbacks_on_the_lab_benc
 
 
 def test_smoke_study_resumes_without_recomputing_and_refuses_another_configuration(smoke_run):
-    from hapticlog.study.runner import run_cell
+    from hapticlog.study.registered.runner import run_cell
 
     out, first, _ = smoke_run
     rec = out / "replicates" / "r00.json"

@@ -265,9 +265,9 @@ def test_experiment_on_the_cluster_gives_the_local_runs_per_case_results(cluster
     the nodes is ordered_map's job, tested above."""
     import dataclasses
 
-    from hapticlog.study.cells import CELLS
-    from hapticlog.study.lab_study import draw_subsets, ensure_pool, run_replicate
-    from hapticlog.study.runner import run_cell
+    from hapticlog.study.registered.cells import CELLS
+    from hapticlog.study.registered.replicate import draw_subsets, ensure_pool, run_replicate
+    from hapticlog.study.registered.runner import run_cell
 
     cell = dataclasses.replace(CELLS["smoke"], name="smoke_ray", pool_size=40, m_values=(10, 20), probe_explorations=5)
     out = tmp_path / "ray_run"

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from hapticlog.study.runner import _collect
+from hapticlog.study.registered.runner import _collect
 
 HL = str(Path(sys.executable).with_name("hapticlog"))
 
@@ -91,8 +91,8 @@ def test_a_damaged_replicate_file_is_one_line_and_nothing_is_touched(tmp_path, c
     import json
 
     from hapticlog.errors import HapticlogError
-    from hapticlog.study.cells import get_cell
-    from hapticlog.study.runner import run_cell
+    from hapticlog.study.registered.cells import get_cell
+    from hapticlog.study.registered.runner import run_cell
 
     record, says = DAMAGED[case]
     path = tmp_path / "replicates" / "r00.json"
@@ -106,8 +106,8 @@ def test_a_damaged_replicate_file_is_one_line_and_nothing_is_touched(tmp_path, c
 
 def test_a_damaged_cell_file_is_one_line(tmp_path):
     from hapticlog.errors import HapticlogError
-    from hapticlog.study.cells import get_cell
-    from hapticlog.study.runner import run_cell
+    from hapticlog.study.registered.cells import get_cell
+    from hapticlog.study.registered.runner import run_cell
 
     (tmp_path / "cell.json").write_text('{"name": "smo')
     with pytest.raises(HapticlogError, match=r"cell.json is damaged; restore it or choose another --out"):
@@ -115,7 +115,7 @@ def test_a_damaged_cell_file_is_one_line(tmp_path):
 
 
 def test_the_estimate_uses_replicates_measured_side_by_side_as_this_run_will_be():
-    from hapticlog.study.runner import measured_seconds
+    from hapticlog.study.registered.runner import measured_seconds
 
     def rec(seconds, side_by_side=None):
         timing = {"total": seconds} | ({} if side_by_side is None else {"side_by_side": side_by_side})

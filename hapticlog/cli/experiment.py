@@ -111,8 +111,8 @@ def experiment(
     given = [k for k, v in previous_flags.items() if v is not None]
     if given:
         raise HapticlogError(f"{given[0]} belongs to --config previous (the one-simulator study), not to {config!r}")
-    from hapticlog.study.cells import GRID_CELLS, get_cell
-    from hapticlog.study.runner import run_cell
+    from hapticlog.study.registered.cells import GRID_CELLS, get_cell
+    from hapticlog.study.registered.runner import run_cell
 
     names = list(GRID_CELLS) if config == "grid" else [config]
     cells = [get_cell(n) for n in names]
@@ -125,7 +125,7 @@ def experiment(
         return (out or Path("runs")) / cell.name if config == "grid" or out is None else out
 
     if config == "grid":
-        from hapticlog.study.runner import _hms, estimate_left
+        from hapticlog.study.registered.runner import _hms, estimate_left
 
         total = sum(estimate_left(c, where_of(c), workers, replicates) for c in cells)
         typer.echo(
@@ -171,7 +171,7 @@ def _show_and_copy(results_dir: Path, table: str, docs: Path | None) -> None:
 def _previous(out, workers, docs, explore, demos, episodes, m_values, seeds, splits, pretrain_epochs, lfd_epochs):
     """The earlier one-simulator study: 4 splits x (baseline, M=10/200/1000) x 5 seeds."""
     from hapticlog.study.config import SPLITS, ExperimentConfig
-    from hapticlog.study.pipeline import run_experiment
+    from hapticlog.study.previous.pipeline import run_experiment
 
     cfg = ExperimentConfig(
         out=out,
@@ -206,9 +206,9 @@ def demo(
     import numpy as np
 
     from hapticlog.record.workers import check_workers
-    from hapticlog.study.cells import CELLS
-    from hapticlog.study.lab_report import demo_md
-    from hapticlog.study.runner import run_cell
+    from hapticlog.study.registered.cells import CELLS
+    from hapticlog.study.registered.report import demo_md
+    from hapticlog.study.registered.runner import run_cell
     from hapticlog.viz.comparison import write_force_profiles
 
     check_workers(workers)  # before anything is made

@@ -222,7 +222,7 @@ def lfd_core(
     real demonstration and 0 for padding (padded rows get zero weight in each model's mean).
     Frozen encoder unless `joint`. `posteriors` (K, N, 2 * latent), when given, are the frozen
     encoders' outputs (x is then unused): how a fixed projection (PCA, true labels) is fed to the
-    same decoder and training (hapticlog.study.controls)."""
+    same decoder and training (hapticlog.study.registered.models)."""
     import torch
 
     plugin = load_plugin()

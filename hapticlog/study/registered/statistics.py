@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from hapticlog.study.cells import BOOTSTRAP_SEED, PRETRAINED, Cell
+from hapticlog.study.registered.cells import BOOTSTRAP_SEED, PRETRAINED, Cell
 
 ENDPOINTS = ("force_rmse", "z_rmse", "xyz_rmse")
 SESOI = {"force_rmse": 1.0, "z_rmse": 1.0, "xyz_rmse": 1.0}  # N, mm, mm

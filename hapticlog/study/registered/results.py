@@ -1,12 +1,12 @@
 """What the registered study's report reads of results.json's content, shared by its tables
-(hapticlog.study.lab_report) and figures (hapticlog.study.lab_figures): the cell's models in
+(hapticlog.study.registered.report) and figures (hapticlog.study.registered.figures): the cell's models in
 order, the registration whose rule decided, the endpoints' units and titles."""
 
 from __future__ import annotations
 
 from typing import Any
 
-from hapticlog.study.cells import Cell
+from hapticlog.study.registered.cells import Cell
 
 UNITS = {"force_rmse": "N", "z_rmse": "mm", "xyz_rmse": "mm"}
 TITLES = {"force_rmse": "normal-force RMSE", "z_rmse": "z-motion RMSE", "xyz_rmse": "xyz-motion RMSE"}

@@ -2,7 +2,7 @@
 encoders of raw explorations (pretrained_M, the untrained random encoder, PCA-5, the oracle's true
 labels), step 2 for every model of every split in batched loops (frozen encoders in one, the joint
 baselines in another), and generation of each test sponge's motion. Data, playback, endpoints and
-the replicate record are hapticlog.study.lab_study's."""
+the replicate record are hapticlog.study.registered.replicate's."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from hapticlog.sponges import GRID
-from hapticlog.study.cells import PRETRAINED, Cell
 from hapticlog.study.config import split_sponges
+from hapticlog.study.registered.cells import PRETRAINED, Cell
 
 GRID_NAMES = list(GRID)
 FIXED_LOGVAR = -30.0  # a fixed projection's "posterior": std 3e-7, so sampling z changes nothing

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from hapticlog.errors import HapticlogError
-from hapticlog.study.cells import Cell
 from hapticlog.study.config import split_sponges
+from hapticlog.study.registered.cells import Cell
 
 # Unit costs per process on the 2-core machine this was written on, two replicates side by side and
 # nothing else running (seconds), from the stage times `run_replicate` reports (replicates/rNN.json
@@ -116,7 +116,7 @@ def _replicate_task(task: tuple[Cell, int, dict[int, np.ndarray]]) -> dict:
     import signal
     import threading
 
-    from hapticlog.study.lab_study import run_replicate
+    from hapticlog.study.registered.replicate import run_replicate
 
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the pool; finished files stay
@@ -129,7 +129,7 @@ def on_disk(cell: Cell, out: Path, replicates: int | None) -> tuple[dict, list[i
     run, and how many sim-pool explorations are still to record."""
     from hapticlog.dataset.files import HAPTICLOG_META
     from hapticlog.dataset.reader import HapticDataset
-    from hapticlog.study.lab_study import load_replicates
+    from hapticlog.study.registered.replicate import load_replicates
 
     n_rep = cell.replicates if replicates is None else replicates
     done = load_replicates(out, n_rep)
@@ -159,7 +159,7 @@ def run_cell(
     With `ray` (a cluster address), each replicate is a Ray task (hapticlog.scale.ray_map); the
     driver records the pool, sends each replicate its explorations and saves what comes back, in
     replicate order, so the result is the one a local run gives."""
-    from hapticlog.study.lab_study import draw_subsets, ensure_pool
+    from hapticlog.study.registered.replicate import draw_subsets, ensure_pool
 
     out = Path(out)
     _check_out(cell, out, ray)
@@ -204,7 +204,7 @@ def measured_seconds(done: dict, workers: int, todo: int) -> list[float]:
 def _collect(results, out: Path, done: dict, todo: list[int], say, t0: float, parallel: int | None = 1) -> None:
     """Save each replicate as it arrives (the driver writes every file) and report progress.
     `parallel`: how many run at once (None: unknown, a Ray cluster's share; then the throughput so far)."""
-    from hapticlog.study.lab_study import save_replicate
+    from hapticlog.study.registered.replicate import save_replicate
 
     durations: list[float] = []
     for k, rec in enumerate(results, 1):
@@ -263,8 +263,8 @@ def _write_cell(cell: Cell, out: Path) -> None:
 
 
 def report_cell(cell: Cell, out: Path, records: list[dict], seconds: float) -> dict:
-    from hapticlog.study import failure_rule, lab_report
-    from hapticlog.study.statistics import analyse
+    from hapticlog.study.registered import failure_rule, report
+    from hapticlog.study.registered.statistics import analyse
 
     if not records:
         raise HapticlogError(f"{out} holds no finished replicate to analyse")
@@ -280,5 +280,5 @@ def report_cell(cell: Cell, out: Path, records: list[dict], seconds: float) -> d
     res_dir = out / "results"
     res_dir.mkdir(exist_ok=True)
     (res_dir / "results.json").write_text(json.dumps(results, indent=1) + "\n")
-    lab_report.write_all(results, res_dir, out / "replicates")
+    report.write_all(results, res_dir, out / "replicates")
     return results

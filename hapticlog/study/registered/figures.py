@@ -1,5 +1,5 @@
 """The figures (PNG) of the pre-registered study's report, from results.json's content and the
-first replicate's profiles (replicates/r00_profiles.npz); the tables are hapticlog.study.lab_report.
+first replicate's profiles (replicates/r00_profiles.npz); the tables are hapticlog.study.registered.report.
 matplotlib and scikit-learn are imported inside the functions for start-up time: nothing else of
 the study needs them."""
 
@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from hapticlog.study.config import PAPER_FORCE_RMSE
-from hapticlog.study.lab_results import TITLES, UNITS, cell_models, model_order, registration
+from hapticlog.study.registered.results import TITLES, UNITS, cell_models, model_order, registration
 
 
 def write_figures(results: dict, out: Path, replicates_dir: Path) -> None:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hapticlog.study.records import Case
+from hapticlog.study.previous.records import Case
 
 
 def _variants(split_table: dict) -> list[str]:

@@ -10,7 +10,7 @@ import numpy as np
 
 from hapticlog.sponges import Sponge
 from hapticlog.study.config import STUDY_LIMITS
-from hapticlog.study.records import Case, Playback
+from hapticlog.study.previous.records import Case, Playback
 
 if TYPE_CHECKING:
     from hapticlog.robots.sim.arm import SimArm

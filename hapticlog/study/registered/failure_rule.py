@@ -3,7 +3,7 @@ failures as their own endpoint, and force/motion comparisons only where both mod
 playbacks, on the pairs where both completed, so that no verdict rests on ties between failures.
 
 The statistics themselves (paired percentile bootstrap over replicates, Holm, Hedges' g) are
-registration 1's (hapticlog.study.statistics); what differs is which values enter them.
+registration 1's (hapticlog.study.registered.statistics); what differs is which values enter them.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import math
 
 import numpy as np
 
-from hapticlog.study.cells import PRETRAINED, Cell
-from hapticlog.study.statistics import ENDPOINTS, SESOI, case_table, holm, holm_alpha, paired
+from hapticlog.study.registered.cells import PRETRAINED, Cell
+from hapticlog.study.registered.statistics import ENDPOINTS, SESOI, case_table, holm, holm_alpha, paired
 
 COMPLETION = 0.8  # F2: each model completes at least this share of its playbacks in the split
 CONTROLS = ("random_encoder", "pca5")

@@ -1,5 +1,5 @@
 """The pre-registered study's report: its tables (tables.md) from results.json's content, and
-`write_all`, which writes them and the figures (hapticlog.study.lab_figures)."""
+`write_all`, which writes them and the figures (hapticlog.study.registered.figures)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from hapticlog.study.config import PAPER_FORCE_RMSE
-from hapticlog.study.lab_figures import write_figures
-from hapticlog.study.lab_results import TITLES, UNITS, cell_models, model_order, registration
+from hapticlog.study.registered.figures import write_figures
+from hapticlog.study.registered.results import TITLES, UNITS, cell_models, model_order, registration
 
 
 def _fmt(x: float, spec: str = "+.2f") -> str:
@@ -224,7 +224,7 @@ def tables_md(results: dict) -> str:
 
 
 def write_all(results: dict, out: Path, replicates_dir: Path) -> None:
-    import matplotlib  # inside the function for start-up time, as in hapticlog.study.lab_figures
+    import matplotlib  # inside the function for start-up time, as in hapticlog.study.registered.figures
 
     matplotlib.use("Agg")
     (out / "tables.md").write_text(tables_md(results))

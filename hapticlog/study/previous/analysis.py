@@ -13,7 +13,7 @@ from hapticlog.errors import HapticlogError
 from hapticlog.replay.metrics import rmse
 from hapticlog.sponges import GRID
 from hapticlog.study.config import PAPER_FORCE_RMSE
-from hapticlog.study.records import Case
+from hapticlog.study.previous.records import Case
 
 # -- latent space ------------------------------------------------------------------------------
 

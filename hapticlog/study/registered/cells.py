@@ -3,7 +3,7 @@
 is registration 1's primary cell (docs/preregistration.md, now a sensitivity cell), with its
 sensitivity variants (linear architecture, equal step-1 optimiser steps) and the 12 cells of its
 sensitivity grid. `hapticlog experiment --config NAME` runs one of them; `--config previous` is
-the earlier one-simulator study (hapticlog.study.pipeline).
+the earlier one-simulator study (hapticlog.study.previous.pipeline).
 
 Every number here is a registration's, as amended before any run (Amendment 1 in
 docs/preregistration.md: hidden width 32, the paper's 10000 step-2 epochs); none is tuned to a result.
@@ -49,7 +49,7 @@ class Cell:
     lfd_epochs: int = 10000  # the paper's (Amendment 1 keeps it)
     wipe_start: int = 300  # endpoints over wipe frames wipe_start..1999
     splits: tuple[str, ...] = tuple(SPLITS)  # the paper's four; fewer only for the smoke test
-    # replicate r's seeds come from SeedSequence([seed_base, 0x5EED, r]) (lab_study.replicate_seeds)
+    # replicate r's seeds come from SeedSequence([seed_base, 0x5EED, r]) (replicate.replicate_seeds)
     seed_base: int = REGISTRATION1_SEEDS
     # the analysis rule: 1 (registration 1: failures imputed at the split's worst value) or 2
     # (registration 2: failures their own endpoint, complete pairs in interpretable splits)

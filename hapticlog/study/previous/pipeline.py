@@ -30,10 +30,10 @@ import numpy as np
 from hapticlog.episode import EXPLORATION_FRAMES, PRESS_FRAMES
 from hapticlog.errors import HapticlogError
 from hapticlog.sponges import GRID
-from hapticlog.study.analysis import analyse, latent_analysis
 from hapticlog.study.config import STUDY_LIMITS, ExperimentConfig, split_sponges
-from hapticlog.study.playback import play_all
-from hapticlog.study.records import Case, Playback, Run
+from hapticlog.study.previous.analysis import analyse, latent_analysis
+from hapticlog.study.previous.playback import play_all
+from hapticlog.study.previous.records import Case, Playback, Run
 
 
 class Timer:
@@ -213,7 +213,7 @@ def run_experiment(cfg: ExperimentConfig) -> dict:
     results_dir = out / "results"
     results_dir.mkdir(parents=True, exist_ok=True)
     (results_dir / "results.json").write_text(json.dumps(results, indent=2) + "\n")
-    from hapticlog.study import report
+    from hapticlog.study.previous import report
 
     report.write_all(results, results_dir, played=played, generated=generated)
     if cfg.rrd is not None:

@@ -33,9 +33,9 @@ import numpy as np
 from hapticlog.episode import EXPLORATION_FRAMES
 from hapticlog.errors import HapticlogError
 from hapticlog.sponges import GRID, random_sponge
-from hapticlog.study.cells import JOINT_MODELS, POOL_SEED, Cell
 from hapticlog.study.config import STUDY_LIMITS, split_sponges
-from hapticlog.study.lab_models import GRID_NAMES, build_encoders, generate_all
+from hapticlog.study.registered.cells import JOINT_MODELS, POOL_SEED, Cell
+from hapticlog.study.registered.models import GRID_NAMES, build_encoders, generate_all
 
 
 def replicate_seeds(cell: Cell, r: int) -> dict[str, int]:
