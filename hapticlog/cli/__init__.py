@@ -22,9 +22,12 @@ import importlib
 import os
 import sys
 from pathlib import Path
-from typing import Annotated, NoReturn
+from typing import TYPE_CHECKING, Annotated, NoReturn
 
 import typer
+
+if TYPE_CHECKING:
+    from typer._click.exceptions import UsageError
 
 app = typer.Typer(
     name="hapticlog",
@@ -80,14 +83,14 @@ def _one_line(text: object) -> str:
     return " ".join(str(text).split())
 
 
-def usage_error_line(err) -> str:
+def usage_error_line(err: UsageError) -> str:
     """`<command path>: error: <what is wrong>. See '<command path> --help'.` for a Click/Typer
     UsageError (BadParameter, MissingParameter, NoSuchOption, ...)."""
     command = err.ctx.command_path if err.ctx is not None else "hapticlog"
     message = _one_line(err.format_message()).rstrip(".")
     # Typer validates values with pydantic, whose message states the rule but not the value given.
     cause = err.__cause__
-    errors = cause.errors() if hasattr(cause, "errors") else None
+    errors = cause.errors() if cause is not None and hasattr(cause, "errors") else None
     if errors and "input" in errors[0]:
         message += f", got {_one_line(repr(errors[0]['input']))}"
     return f"{command}: error: {message}. See '{command} --help'."

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from hapticlog.errors import HapticlogError
 from hapticlog.study.config import DEFAULT_WORKERS
+
+if TYPE_CHECKING:
+    from hapticlog.study.registered.cells import Cell
 
 
 def _ints(text: str, what: str) -> tuple[int, ...]:
@@ -121,7 +124,7 @@ def experiment(
 
         check_run_folder(out, [cell.name for cell in cells])
 
-    def where_of(cell) -> Path:
+    def where_of(cell: Cell) -> Path:
         return (out or Path("runs")) / cell.name if config == "grid" or out is None else out
 
     if config == "grid":
@@ -150,7 +153,7 @@ def experiment(
             _finish_cell(results, where / "results", docs if config != "grid" else None)
 
 
-def _finish_cell(results: dict, results_dir: Path, docs: Path | None) -> None:
+def _finish_cell(results: dict[str, Any], results_dir: Path, docs: Path | None) -> None:
     _show_and_copy(results_dir, "tables.md", docs)
     typer.echo(f"results in {results_dir}; this run took {results['timing_s']['this_run']:.0f} s")
 
@@ -168,7 +171,19 @@ def _show_and_copy(results_dir: Path, table: str, docs: Path | None) -> None:
         typer.echo(f"copied results to {docs}")
 
 
-def _previous(out, workers, docs, explore, demos, episodes, m_values, seeds, splits, pretrain_epochs, lfd_epochs):
+def _previous(
+    out: Path,
+    workers: int,
+    docs: Path | None,
+    explore: Path | None,
+    demos: Path | None,
+    episodes: int | None,
+    m_values: str | None,
+    seeds: str | None,
+    splits: str | None,
+    pretrain_epochs: int | None,
+    lfd_epochs: int | None,
+) -> None:
     """The earlier one-simulator study: 4 splits x (baseline, M=10/200/1000) x 5 seeds."""
     from hapticlog.study.config import SPLITS, ExperimentConfig
     from hapticlog.study.previous.pipeline import run_experiment
@@ -231,6 +246,6 @@ def demo(
     )
 
 
-def _finish(results: dict, results_dir: Path, docs: Path | None) -> None:
+def _finish(results: dict[str, Any], results_dir: Path, docs: Path | None) -> None:
     _show_and_copy(results_dir, "results.md", docs)
     typer.echo(f"results in {results_dir}; total {results['timing_s']['total']:.0f} s ({results['timing_s']})")

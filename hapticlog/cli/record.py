@@ -3,13 +3,20 @@
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, cast
 
 import typer
 
 from hapticlog.errors import HapticlogError
+
+if TYPE_CHECKING:
+    from hapticlog.episode import Episode
+    from hapticlog.sponges import Sponge
+
+Progress = Callable[[int, int], None]  # (episodes done, total)
+EpisodeSink = Callable[[int, "Episode", object], None]  # (index, episode, its sponge): the recorders' on_episode
 
 app = typer.Typer(help="Record exploration or demonstration datasets.", no_args_is_help=True)
 
@@ -21,7 +28,7 @@ RrdOpt = Annotated[
 
 
 @contextlib.contextmanager
-def progress_bar(description: str, total: int) -> Iterator:
+def progress_bar(description: str, total: int) -> Iterator[Progress]:
     """A rich progress bar with episodes/s and ETA; yields update(done, total).
 
     The bar appears at the first update, i.e. once set-up (imports, dataset creation, worker
@@ -63,7 +70,7 @@ def progress_bar(description: str, total: int) -> Iterator:
 
 
 @contextlib.contextmanager
-def rerun_sink(application: str, live: bool, rrd: Path | None) -> Iterator:
+def rerun_sink(application: str, live: bool, rrd: Path | None) -> Iterator[EpisodeSink | None]:
     """Yield a function logging (index, episode, sponge) to Rerun, or None if neither flag is set."""
     if not live and rrd is None:
         yield None
@@ -73,8 +80,9 @@ def rerun_sink(application: str, live: bool, rrd: Path | None) -> Iterator:
 
     rec = make_recording(application, rrd_path=rrd, spawn=live)
 
-    def log(index: int, episode, sponge) -> None:
-        log_episode(rec, episode, sponge, prefix=f"episodes/{index:04d}")
+    def log(index: int, episode: Episode, sponge: object) -> None:
+        # the recorders pass the episode's Sponge (they type it as object)
+        log_episode(rec, episode, cast("Sponge", sponge), prefix=f"episodes/{index:04d}")
 
     try:
         yield log

@@ -4,20 +4,26 @@ compare its force profile with a reference demonstration (see docs/replay.md).""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from hapticlog.limits import ABOVE_TABLE, BELOW_TABLE, SafetyLimits
 
 if TYPE_CHECKING:
+    import numpy as np
+    import numpy.typing as npt
+    import rerun as rr
+
+    from hapticlog.replay.metrics import EpisodeMetrics
+    from hapticlog.replay.player import FrameCallback
     from hapticlog.replay.session import DryRunPlan, ReplayReport
 
 _SAFETY = "Safety limits"
 _default = SafetyLimits.default
 
 
-def _fmt_metrics(m: dict) -> list[str]:
+def _fmt_metrics(m: EpisodeMetrics) -> list[str]:
     return [
         f"motion RMSE        {m['motion_rmse_m'] * 1000:8.2f} mm   (measured xyz vs reference demo, {m['frames_compared']} frames)",
         f"normal-force RMSE  {m['normal_force_rmse_n']:8.3f} N    (fz)",
@@ -211,7 +217,7 @@ def _print_plan(plan: DryRunPlan) -> None:
         typer.echo("  pass --execute to move the robot")
 
 
-def _recording(live: bool, rrd: Path | None):
+def _recording(live: bool, rrd: Path | None) -> rr.RecordingStream | None:
     if not live and rrd is None:
         return None
     from hapticlog.viz.blueprints import comparison_blueprint
@@ -220,13 +226,13 @@ def _recording(live: bool, rrd: Path | None):
     return make_recording("hapticlog_replay", rrd_path=rrd, spawn=live, blueprint=comparison_blueprint())
 
 
-def _live_logger(rec):
+def _live_logger(rec: rr.RecordingStream) -> FrameCallback:
     import rerun as rr
 
     from hapticlog.episode import xyz
     from hapticlog.viz.stream import set_frame
 
-    def log(i: int, commanded, obs: dict) -> None:
+    def log(i: int, commanded: npt.NDArray[np.float64], obs: dict[str, Any]) -> None:
         set_frame(rec, i)  # playback frame i is the replayed episode's frame i (log_comparison's)
         rec.log("live/normal_force", rr.Scalars(obs["fz"]))
         rec.log("live/commanded", rr.Points3D([commanded], radii=0.004))
@@ -235,7 +241,7 @@ def _live_logger(rec):
     return log
 
 
-def _log_result(rec, report: ReplayReport) -> None:
+def _log_result(rec: rr.RecordingStream, report: ReplayReport) -> None:
     from hapticlog.viz.comparison import log_comparison
     from hapticlog.viz.episode_log import log_episode
     from hapticlog.workspace import DEFAULT_TABLE_HEIGHT

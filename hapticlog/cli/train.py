@@ -6,11 +6,14 @@ torch and lerobot are imported inside the commands so `hapticlog --help` stays f
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from hapticlog.errors import HapticlogError
+
+if TYPE_CHECKING:
+    from hapticlog.dataset.reader import HapticDataset
 
 _OVERWRITE_HELP = "Replace the hapticlog checkpoint already at --out (other non-empty folders are never replaced)."
 
@@ -20,7 +23,7 @@ app = typer.Typer(
 )
 
 
-def _open(root: Path, kind: str):
+def _open(root: Path, kind: str) -> HapticDataset:
     from hapticlog.dataset.reader import HapticDataset
 
     if not root.exists():

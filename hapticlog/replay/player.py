@@ -19,8 +19,10 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.episode import (
     DEMO_FRAMES,
@@ -33,7 +35,7 @@ from hapticlog.episode import (
     xyz_action,
 )
 from hapticlog.errors import HapticlogError
-from hapticlog.replay.metrics import episode_metrics
+from hapticlog.replay.metrics import EpisodeMetrics, episode_metrics
 from hapticlog.replay.safety import (
     ForceMonitor,
     ForceStop,
@@ -46,21 +48,23 @@ from hapticlog.replay.safety import (
 )
 from hapticlog.robots.factory import is_simulated
 from hapticlog.robots.pacing import JitterReport, PacedRobot
-from hapticlog.robots.protocol import ForceReflexRobot, is_a
+from hapticlog.robots.protocol import ArmRobot, ForceReflexRobot, SimulatedRobot, is_a
 from hapticlog.sponges import Sponge
 
 _WIPE = PHASES.index("wipe")
-FrameCallback = Callable[[int, np.ndarray, dict], None]
+F64 = npt.NDArray[np.float64]
+# after each played frame: (frame index, commanded position (3,), the observation measured then)
+FrameCallback = Callable[[int, F64, dict[str, Any]], None]
 
 
 @dataclasses.dataclass
 class ReplayResult:
     episode: Episode  # the played frames (phase wipe): action = commanded, state/force = measured
     planned_frames: int  # len(motion)
-    approach: np.ndarray  # (N, 3) commanded approach from the start position to motion[0]
-    start: np.ndarray  # (3,) measured position before anything moved
+    approach: F64  # (N, 3) commanded approach from the start position to motion[0]
+    start: F64  # (3,) measured position before anything moved
     stop: ForceStop | None  # the force stop, if the monitor stopped the playback
-    measured_all: np.ndarray  # (M, 3) every measured position: approach, playback, hold/lift, retreat
+    measured_all: F64  # (M, 3) every measured position: approach, playback, hold/lift, retreat
     jitter: JitterReport | None
     peak_normal_force: float
     peak_force: float
@@ -77,12 +81,12 @@ class ReplayRun:
     result: ReplayResult
     episode: Episode  # recorded: exploration (if run) + played frames
     sponge: Sponge
-    motion: np.ndarray  # (2000, 3) the commanded wipe motion
+    motion: F64  # (2000, 3) the commanded wipe motion
     exploration: Episode | None
-    source: dict
+    source: dict[str, str | int]  # {"policy": dir} or {"dataset": dir, "episode": index}
 
 
-def check_limits(robot, limits: SafetyLimits) -> None:
+def check_limits(robot: object, limits: SafetyLimits) -> None:
     """The limits themselves, before anything else: none above the robot's hard limits, and the
     box on the robot's own table height (when it declares one). Needs no connection."""
     limits.check_within(hard_limits_of(robot))
@@ -90,7 +94,7 @@ def check_limits(robot, limits: SafetyLimits) -> None:
     limits.check_table_height(th if isinstance(th, float | int) else None)
 
 
-def check_motion(robot, motion, limits: SafetyLimits) -> np.ndarray:
+def check_motion(robot: object, motion: npt.ArrayLike, limits: SafetyLimits) -> F64:
     """`check_limits`, then the motion on its own (box, speed, acceleration), without reading the
     arm: what can be refused before anything moves, exploration included. Returns it (T, 3)."""
     check_limits(robot, limits)
@@ -101,7 +105,9 @@ def check_motion(robot, motion, limits: SafetyLimits) -> np.ndarray:
     return motion
 
 
-def plan_motion(robot, motion, limits: SafetyLimits, start=None) -> tuple[np.ndarray, np.ndarray]:
+def plan_motion(
+    robot: ArmRobot, motion: npt.ArrayLike, limits: SafetyLimits, start: npt.ArrayLike | None = None
+) -> tuple[F64, F64]:
     """Check the motion (`check_motion`), read the current position (no motion) unless `start` is
     given (where the arm will be: a dry run of an arm that goes home first), plan the approach to
     motion[0] and check the whole plan (approach + motion, from the start) against the limits.
@@ -119,8 +125,8 @@ def plan_motion(robot, motion, limits: SafetyLimits, start=None) -> tuple[np.nda
 
 
 def replay_motion(
-    robot,
-    motion,
+    robot: ArmRobot,
+    motion: npt.ArrayLike,
     limits: SafetyLimits,
     pace: bool = False,
     *,
@@ -139,13 +145,13 @@ def replay_motion(
     motion = np.asarray(motion, dtype=float)
     start, approach = plan_motion(robot, motion, limits)
     if is_a(robot, ForceReflexRobot):
-        getattr(robot, "wrapped", robot).set_force_reflex(limits.max_force)
+        cast(ForceReflexRobot, getattr(robot, "wrapped", robot)).set_force_reflex(limits.max_force)
     arm = PacedRobot(robot) if pace and not isinstance(robot, PacedRobot) else robot
     monitor = ForceMonitor(limits)
-    measured_all: list = []
+    measured_all: list[F64] = []
     stop = None
 
-    def send(target) -> dict:
+    def send(target: F64) -> dict[str, Any]:
         arm.send_action(xyz_action(target))
         obs = arm.get_observation()
         measured_all.append(xyz(obs))
@@ -155,7 +161,9 @@ def replay_motion(
         stop = monitor.check(send(target), j, "approach")
         if stop is not None:
             break
-    force, state, action = [], [], []
+    force: list[list[float]] = []
+    state: list[F64] = []
+    action: list[F64] = []
     if stop is None:
         try:
             for i, target in enumerate(motion):
@@ -225,7 +233,7 @@ def find_reference(reference_dir: str | Path, sponge: Sponge) -> tuple[int, Epis
     raise HapticlogError(f"{reference_dir} has no demonstration of sponge {label} (it has: {', '.join(have)})")
 
 
-def replay_metrics(wipe: Episode, reference: Episode) -> dict:
+def replay_metrics(wipe: Episode, reference: Episode) -> EpisodeMetrics:
     """`hapticlog.replay.metrics.episode_metrics` of a played wipe (frames from playback start) against
     the reference demonstration's wipe (its frames 400-2399), the paper's Table II comparison."""
     ref = reference.slice(EXPLORATION_FRAMES, DEMO_FRAMES) if len(reference) >= DEMO_FRAMES else reference
@@ -235,7 +243,7 @@ def replay_metrics(wipe: Episode, reference: Episode) -> dict:
 # -- the two sources -------------------------------------------------------------------------
 
 
-def dataset_motion(dataset_dir: str | Path, episode: int) -> tuple[np.ndarray, Sponge, Episode]:
+def dataset_motion(dataset_dir: str | Path, episode: int) -> tuple[F64, Sponge, Episode]:
     """(2000, 3) measured wipe motion of a demonstration episode, its sponge, and the episode."""
     from hapticlog.dataset.reader import HapticDataset
 
@@ -249,27 +257,28 @@ def dataset_motion(dataset_dir: str | Path, episode: int) -> tuple[np.ndarray, S
     return ep.state[EXPLORATION_FRAMES:DEMO_FRAMES].astype(np.float64), ds.sponges[episode], ep
 
 
-def policy_motion(policy_dir: str | Path, forces: np.ndarray) -> np.ndarray:
+def policy_motion(policy_dir: str | Path, forces: npt.ArrayLike) -> F64:
     try:
         from hapticlog.train.inference import generate_motion
     except ImportError as err:
         raise HapticlogError(f"policy inference is not available ({err})") from None
-    motion = np.asarray(generate_motion(policy_dir, np.asarray(forces, dtype=np.float32)[None]), dtype=float)
+    motion: F64 = np.asarray(generate_motion(policy_dir, np.asarray(forces, dtype=np.float32)[None]), dtype=float)
     if motion.shape[1:] != (WIPE_FRAMES, 3):
         raise HapticlogError(f"the policy generated a motion of shape {motion.shape[1:]}, expected ({WIPE_FRAMES}, 3)")
-    return motion[0]
+    first: F64 = motion[0]
+    return first
 
 
-def _explore(arm, sponge: Sponge | None) -> Episode:
+def _explore(arm: ArmRobot, sponge: Sponge | None) -> Episode:
     from hapticlog.record.exploration import explore
 
     if sponge is not None and is_simulated(arm):
-        arm.set_sponge(sponge)
+        cast(SimulatedRobot, arm).set_sponge(sponge)  # is_simulated looks through a PacedRobot
     return explore(arm)
 
 
 def replay_dataset(
-    robot,
+    robot: ArmRobot,
     dataset_dir: str | Path,
     episode: int,
     limits: SafetyLimits | None = None,
@@ -301,7 +310,7 @@ def replay_dataset(
 
 
 def replay_policy(
-    robot,
+    robot: ArmRobot,
     policy_dir: str | Path,
     sponge: Sponge,
     limits: SafetyLimits | None = None,
@@ -328,14 +337,14 @@ def replay_policy(
     )
 
 
-def default_limits(robot, **overrides) -> SafetyLimits:
+def default_limits(robot: object, **overrides: Any) -> SafetyLimits:
     """The table-derived defaults, using the robot's table height when it knows it, inside the
     robot's own workspace box when it has one."""
     th = getattr(robot, "table_height", None)
     return within_robot_box(SafetyLimits.for_table(th if isinstance(th, float | int) else None, **overrides), robot)
 
 
-def within_robot_box(limits: SafetyLimits, robot) -> SafetyLimits:
+def within_robot_box(limits: SafetyLimits, robot: object) -> SafetyLimits:
     """`limits` with its box cut to the robot's own `workspace_box` (a real arm's driver box, which
     refuses every target outside it), so the plan checked before moving is the one the driver takes."""
     box = getattr(robot, "workspace_box", None)

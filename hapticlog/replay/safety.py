@@ -17,11 +17,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.episode import FPS, WRENCH_NAMES, xyz, xyz_action
-from hapticlog.limits import (  # noqa: F401  (re-exported: the public home of the limits is here too)
+from hapticlog.limits import (
     ABOVE_TABLE,
     BELOW_TABLE,
     UNDECLARED_HARD_LIMITS,
@@ -31,10 +33,30 @@ from hapticlog.limits import (  # noqa: F401  (re-exported: the public home of t
     hard_limits_of,
 )
 
+# the limits are re-exported: their public home is here too
+__all__ = [
+    "ABOVE_TABLE",
+    "BELOW_TABLE",
+    "UNDECLARED_HARD_LIMITS",
+    "ForceMonitor",
+    "ForceStop",
+    "HardLimits",
+    "SafetyError",
+    "SafetyLimits",
+    "approach_path",
+    "check_trajectory",
+    "hard_limits_of",
+    "hold_and_lift",
+]
+
+if TYPE_CHECKING:
+    from hapticlog.robots.protocol import ArmRobot
+
 _DT = 1.0 / FPS
+F64 = npt.NDArray[np.float64]
 
 
-def check_trajectory(traj, limits: SafetyLimits, start_xyz=None) -> None:
+def check_trajectory(traj: npt.ArrayLike, limits: SafetyLimits, start_xyz: npt.ArrayLike | None = None) -> None:
     """Refuse (SafetyError) a commanded trajectory (T, 3) in metres at 100 Hz that leaves the box,
     moves too fast, accelerates too hard, or starts too far from `start_xyz`."""
     traj = np.asarray(traj, dtype=float)
@@ -66,7 +88,7 @@ def check_trajectory(traj, limits: SafetyLimits, start_xyz=None) -> None:
                 f"position {np.round(start, 4).tolist()}; the limit is {limits.max_start_jump * 1000:.1f} mm "
                 "(approach the first point first)"
             )
-        traj = np.concatenate([start[None], traj])
+        traj = cast(F64, np.concatenate([start[None], traj]))  # numpy's stub gives Any here
         offset = 1  # velocity sample i of the extended path ends at trajectory frame i
     if len(traj) >= 2:
         speed = np.linalg.norm(np.diff(traj, axis=0), axis=1) / _DT
@@ -88,7 +110,9 @@ def check_trajectory(traj, limits: SafetyLimits, start_xyz=None) -> None:
             )
 
 
-def approach_path(start, goal, limits: SafetyLimits, *, fraction: float = 0.5, min_frames: int = 10) -> np.ndarray:
+def approach_path(
+    start: npt.ArrayLike, goal: npt.ArrayLike, limits: SafetyLimits, *, fraction: float = 0.5, min_frames: int = 10
+) -> F64:
     """A minimum-jerk straight line from `start` to `goal` (both excluded/included: the frames
     after `start`, ending exactly at `goal`), slow enough that its peak speed and acceleration
     stay below `fraction` of the limits. Returns (N, 3)."""
@@ -101,7 +125,8 @@ def approach_path(start, goal, limits: SafetyLimits, *, fraction: float = 0.5, m
     n = max(min_frames, math.ceil(max(t_v, t_a) * FPS))
     u = np.arange(1, n + 1) / n
     s = u**3 * (10 - 15 * u + 6 * u**2)
-    return start + s[:, None] * (goal - start)
+    path: F64 = start + s[:, None] * (goal - start)
+    return path
 
 
 @dataclasses.dataclass
@@ -115,7 +140,7 @@ class ForceStop:
         where = f"playback frame {self.frame}" if self.phase == "playback" else f"approach frame {self.frame}"
         return f"force stop at {where}: {self.reason}; held, then lifted clear"
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
 
@@ -127,7 +152,7 @@ class ForceMonitor:
         self.peak_normal = 0.0
         self.peak_force = 0.0
 
-    def check(self, obs: dict, frame: int, phase: str) -> ForceStop | None:
+    def check(self, obs: dict[str, Any], frame: int, phase: str) -> ForceStop | None:
         f = np.array([obs[k] for k in WRENCH_NAMES], dtype=float)
         normal = abs(f[2])
         total = float(np.linalg.norm(f[:3]))
@@ -149,16 +174,16 @@ class ForceMonitor:
         return None
 
 
-def hold_and_lift(robot, limits: SafetyLimits) -> np.ndarray:
+def hold_and_lift(robot: ArmRobot, limits: SafetyLimits) -> F64:
     """After a force stop: command the measured position for `hold_frames` (the arm stops pushing
     further), then rise vertically (minimum jerk, within the speed/acceleration limits) by
     `lift_height`, clipped to the box top. Returns the measured positions of those frames (N, 3)."""
     obs = robot.get_observation()
     here = xyz(obs)
     here = np.clip(here, limits.box_min, limits.box_max)
-    measured = []
+    measured: list[F64] = []
 
-    def go(target):
+    def go(target: F64) -> None:
         robot.send_action(xyz_action(target))
         o = robot.get_observation()
         measured.append(xyz(o))

@@ -14,15 +14,17 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.episode import Episode
 from hapticlog.errors import HapticlogError
 from hapticlog.limits import ABOVE_TABLE, BELOW_TABLE, SafetyLimits
 from hapticlog.replay import player as rp
-from hapticlog.replay.metrics import tracking_error
+from hapticlog.replay.metrics import EpisodeMetrics, TrackingError, tracking_error
 from hapticlog.sponges import Sponge
 
 _default = SafetyLimits.default
+F64 = npt.NDArray[np.float64]
 EXACTLY_ONE = "give exactly one of --policy DIR (with --sponge) or --dataset DIR (with --episode)"
 POLICY_NEEDS_SPONGE = "--policy needs --sponge NAME (a grid name like k2-f2, or k=..:mu=..)"
 
@@ -73,12 +75,12 @@ class DryRunPlan:
     """A plan that passed every check, and what it would do; nothing moved."""
 
     what: str
-    home_from: np.ndarray | None  # an arm that goes home first: from here ...
-    home: np.ndarray | None  # ... to here, then plays from there
-    start: np.ndarray
+    home_from: F64 | None  # an arm that goes home first: from here ...
+    home: F64 | None  # ... to here, then plays from there
+    start: F64
     approach_frames: int
     motion_frames: int
-    extent: tuple[np.ndarray, np.ndarray]  # the motion's (min xyz, max xyz), m
+    extent: tuple[F64, F64]  # the motion's (min xyz, max xyz), m
     peak_speed: float  # m/s over start, approach and motion
     peak_acceleration: float  # m/s^2
     limits: SafetyLimits
@@ -92,8 +94,8 @@ class ReplayReport:
 
     request: ReplayRequest
     run: rp.ReplayRun
-    tracking: dict  # replay.metrics.tracking_error of the played frames
-    metrics: dict | None  # replay_metrics against the reference, if one was given
+    tracking: TrackingError  # of the played frames
+    metrics: EpisodeMetrics | None  # replay_metrics against the reference, if one was given
     reference_episode: int | None
     reference_demo: Episode | None
     limits: SafetyLimits

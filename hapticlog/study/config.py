@@ -6,13 +6,15 @@ from __future__ import annotations
 import dataclasses
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from hapticlog.errors import HapticlogError
 from hapticlog.sponges import GRID
 
 # Paper Table I: which grid sponges train and which test, by (stiffness level, friction level).
-SPLITS = {
+LevelRule = Callable[[int, int], bool]
+SPLITS: dict[str, tuple[LevelRule, LevelRule]] = {
     "stiffness_interpolation": (lambda k, f: k in (1, 4), lambda k, f: k in (2, 3)),
     "stiffness_extrapolation": (lambda k, f: k in (2, 3), lambda k, f: k in (1, 4)),
     "friction_interpolation": (lambda k, f: f in (1, 3), lambda k, f: f == 2),

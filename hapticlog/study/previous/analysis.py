@@ -3,22 +3,43 @@ analysis (encodings, linear probes, t-SNE) that the report draws."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, NotRequired, TypedDict
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.episode import EXPLORATION_FRAMES, PRESS_FRAMES
 from hapticlog.errors import HapticlogError
 from hapticlog.replay.metrics import rmse
 from hapticlog.sponges import GRID
 from hapticlog.study.config import PAPER_FORCE_RMSE
-from hapticlog.study.previous.records import Case
+from hapticlog.study.previous.records import Case, Playback, Run
+
+if TYPE_CHECKING:
+    from hapticlog.dataset.reader import HapticDataset
+    from hapticlog.study.config import ExperimentConfig
+
+Floats = npt.NDArray[np.floating[Any]]  # float32 (datasets, encoders) or float64
+
+
+class MeanStd(TypedDict):
+    mean: float
+    std: float
+    n: int
+
+
+class Significance(TypedDict):
+    pairs: int
+    pretrained_better_fraction: float
+    wilcoxon_p: NotRequired[float]  # only with two or more pairs that differ
+
 
 # -- latent space ------------------------------------------------------------------------------
 
 
-def encode(checkpoint: Path, forces: np.ndarray) -> np.ndarray:
+def encode(checkpoint: Path, forces: Floats) -> npt.NDArray[np.float32]:
     """Posterior means (E, latent) of explorations (E, frames, 6) under a checkpoint's encoder."""
     import torch
 
@@ -28,10 +49,11 @@ def encode(checkpoint: Path, forces: np.ndarray) -> np.ndarray:
     with torch.no_grad():
         batch = pre({"observation.force": torch.from_numpy(np.ascontiguousarray(forces, dtype=np.float32))})
         mu, _ = policy.encode(batch["observation.force"].float())
-    return mu.numpy()
+    z: npt.NDArray[np.float32] = mu.numpy()
+    return z
 
 
-def linear_probe_r2(z: np.ndarray, target: np.ndarray, folds: int = 5) -> float:
+def linear_probe_r2(z: Floats, target: npt.NDArray[np.float64], folds: int = 5) -> float:
     """Cross-validated R^2 of a ridge regression from latents to a property."""
     from sklearn.linear_model import RidgeCV
     from sklearn.model_selection import cross_val_score
@@ -40,17 +62,18 @@ def linear_probe_r2(z: np.ndarray, target: np.ndarray, folds: int = 5) -> float:
     return float(np.mean(scores))
 
 
-def tsne_2d(z: np.ndarray, seed: int = 0) -> np.ndarray:
+def tsne_2d(z: Floats, seed: int = 0) -> Floats:
     from sklearn.manifold import TSNE
 
     perplexity = max(2.0, min(5.0, (len(z) - 1) / 3))
-    return TSNE(n_components=2, perplexity=perplexity, random_state=seed, init="pca").fit_transform(z)
+    xy: Floats = TSNE(n_components=2, perplexity=perplexity, random_state=seed, init="pca").fit_transform(z)
+    return xy
 
 
 # -- statistics ---------------------------------------------------------------------------------
 
 
-def mean_std(values) -> dict:
+def mean_std(values: Sequence[float]) -> MeanStd:
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
     if len(v) == 0:
@@ -58,7 +81,7 @@ def mean_std(values) -> dict:
     return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0, "n": len(v)}
 
 
-def compare(pre: list[float], base: list[float]) -> dict:
+def compare(pre: list[float], base: list[float]) -> Significance:
     """Pre-trained vs baseline on paired (seed, test sponge) values: Wilcoxon signed-rank
     (two-sided) and the fraction of pairs where pre-training is better."""
     from scipy.stats import wilcoxon
@@ -66,19 +89,30 @@ def compare(pre: list[float], base: list[float]) -> dict:
     a, b = np.asarray(pre, dtype=float), np.asarray(base, dtype=float)
     keep = np.isfinite(a) & np.isfinite(b)  # a refused playback has no force profile
     a, b = a[keep], b[keep]
-    out = {"pairs": len(a), "pretrained_better_fraction": float(np.mean(a < b)) if len(a) else float("nan")}
+    out: Significance = {
+        "pairs": len(a),
+        "pretrained_better_fraction": float(np.mean(a < b)) if len(a) else float("nan"),
+    }
     if len(a) >= 2 and np.any(a != b):
         out["wilcoxon_p"] = float(wilcoxon(a, b).pvalue)
     return out
 
 
-def _nanmean(values) -> float:
+def _nanmean(values: Sequence[float]) -> float:
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
     return float(v.mean()) if len(v) else float("nan")
 
 
-def analyse(cfg, runs, generated, played, grid_names, grid_motion, by_name) -> dict:
+def analyse(
+    cfg: ExperimentConfig,
+    runs: list[Run],
+    generated: dict[Case, npt.NDArray[np.float64]],
+    played: dict[Case, Playback],
+    grid_names: list[str],
+    grid_motion: Floats,
+    by_name: dict[str, int],
+) -> dict[str, Any]:
     """Per (split, method, M): motion RMSE (generated vs demonstrated, mm), force-profile RMSE on
     playback (normal force and 3-D force, N, vs the demonstration's own playback)."""
     per_case = []
@@ -87,7 +121,7 @@ def analyse(cfg, runs, generated, played, grid_names, grid_motion, by_name) -> d
         ref, gen = played[Case.demonstration(n)], played[key]
         if not ref.played:
             raise HapticlogError(f"the demonstration of {n} could not be played back: {ref.refused}")
-        case = {
+        case: dict[str, Any] = {
             "split": key.split,
             "method": key.method,
             "M": key.m,
@@ -102,11 +136,12 @@ def analyse(cfg, runs, generated, played, grid_names, grid_motion, by_name) -> d
             "peak_normal_force_n": float("nan"),
         }
         if gen.played:
+            (gen_force, gen_state), (ref_force, ref_state) = gen.frames, ref.frames
             case.update(
                 {
-                    "played_motion_rmse_mm": 1000 * rmse(gen.state, ref.state),
-                    "normal_force_rmse_n": rmse(gen.force[:, 2:3], ref.force[:, 2:3]),
-                    "force_rmse_n": rmse(gen.force[:, :3], ref.force[:, :3]),
+                    "played_motion_rmse_mm": 1000 * rmse(gen_state, ref_state),
+                    "normal_force_rmse_n": rmse(gen_force[:, 2:3], ref_force[:, 2:3]),
+                    "force_rmse_n": rmse(gen_force[:, :3], ref_force[:, :3]),
                     "peak_normal_force_n": float(gen.peak_normal_force),
                 }
             )
@@ -127,21 +162,29 @@ def analyse(cfg, runs, generated, played, grid_names, grid_motion, by_name) -> d
             entry["force_stopped_playbacks"] = int(sum(not r["completed"] and not r["refused"] for r in rows))
             table[split][label] = entry
         best = f"pretrained_M{max(cfg.m_values)}"
-        key = lambda r: (r["seed"], r["sponge"])  # noqa: E731
-        pre = sorted((r for r in per_case if r["split"] == split and r["M"] == max(cfg.m_values)), key=key)
-        base = sorted((r for r in per_case if r["split"] == split and r["method"] == "baseline"), key=key)
+        pair = lambda r: (r["seed"], r["sponge"])  # noqa: E731
+        pre = sorted((r for r in per_case if r["split"] == split and r["M"] == max(cfg.m_values)), key=pair)
+        base = sorted((r for r in per_case if r["split"] == split and r["method"] == "baseline"), key=pair)
         table[split]["significance"] = {
             metric: compare([r[metric] for r in pre], [r[metric] for r in base])
             for metric in ("motion_rmse_mm", "normal_force_rmse_n")
         }
         table[split]["significance"]["compared"] = f"{best} vs baseline, paired over (seed, test sponge)"
     demo_force = {
-        n: {"mean_normal_force_n": float(played[Case.demonstration(n)].force[:, 2].mean())} for n in grid_names
+        n: {"mean_normal_force_n": float(played[Case.demonstration(n)].frames[0][:, 2].mean())} for n in grid_names
     }
     return {"splits": table, "per_case": per_case, "demo_playback": demo_force, "paper_force_rmse": PAPER_FORCE_RMSE}
 
 
-def latent_analysis(cfg, enc_dirs, action_dirs, runs, grid_names, grid_forces, probe_ds) -> dict:
+def latent_analysis(
+    cfg: ExperimentConfig,
+    enc_dirs: dict[tuple[int, int], Path],
+    action_dirs: dict[str, Path],
+    runs: list[Run],
+    grid_names: list[str],
+    grid_forces: Floats,
+    probe_ds: HapticDataset | None,
+) -> dict[str, Any]:
     """Latents of the 12 grid sponges (t-SNE, Figs. 6-7) and cross-validated linear probes on the
     held-out labelled probe explorations (R^2 for log stiffness and log lateral friction)."""
     seed0 = cfg.seeds[0]
@@ -164,7 +207,7 @@ def latent_analysis(cfg, enc_dirs, action_dirs, runs, grid_names, grid_forces, p
             slice(0, PRESS_FRAMES) if name == "pressing" else slice(PRESS_FRAMES, EXPLORATION_FRAMES)
         )
     levels = [GRID[n].levels for n in grid_names]
-    out = {
+    out: dict[str, Any] = {
         "encoders": {k: str(v) for k, v in encoders.items()},
         "grid": grid_names,
         "levels": levels,

@@ -23,9 +23,12 @@ from __future__ import annotations
 
 import json
 import time
+from contextlib import AbstractContextManager
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.episode import EXPLORATION_FRAMES, PRESS_FRAMES
 from hapticlog.errors import HapticlogError
@@ -35,20 +38,23 @@ from hapticlog.study.previous.analysis import analyse, latent_analysis
 from hapticlog.study.previous.playback import play_all
 from hapticlog.study.previous.records import Case, Playback, Run
 
+if TYPE_CHECKING:
+    from hapticlog.dataset.reader import HapticDataset
+
 
 class Timer:
     def __init__(self) -> None:
         self.stages: dict[str, float] = {}
 
-    def stage(self, name: str):
+    def stage(self, name: str) -> AbstractContextManager[None]:
         timer = self
 
         class _Stage:
-            def __enter__(self):
+            def __enter__(self) -> None:
                 self.t0 = time.perf_counter()
                 print(f"[experiment] {name} ...", flush=True)
 
-            def __exit__(self, *exc):
+            def __exit__(self, *exc: object) -> None:
                 timer.stages[name] = round(time.perf_counter() - self.t0, 2)
                 print(f"[experiment] {name}: {timer.stages[name]:.1f} s", flush=True)
 
@@ -58,7 +64,9 @@ class Timer:
 # -- stage 1: data ---------------------------------------------------------------------------
 
 
-def _ensure_exploration(root: Path, episodes: int, seed: int, workers: int, *, may_extend: bool = True):
+def _ensure_exploration(
+    root: Path, episodes: int, seed: int, workers: int, *, may_extend: bool = True
+) -> HapticDataset:
     from hapticlog.dataset.files import HAPTICLOG_META
     from hapticlog.dataset.reader import HapticDataset
     from hapticlog.record.recorder import record_exploration
@@ -78,7 +86,7 @@ def _ensure_exploration(root: Path, episodes: int, seed: int, workers: int, *, m
     return HapticDataset.open(root, "exploration")
 
 
-def _ensure_demos(root: Path, seed: int):
+def _ensure_demos(root: Path, seed: int) -> HapticDataset:
     from hapticlog.dataset.files import HAPTICLOG_META
     from hapticlog.dataset.reader import HapticDataset
     from hapticlog.record.demos import record_demos
@@ -97,7 +105,7 @@ def _ensure_demos(root: Path, seed: int):
 # -- the study ----------------------------------------------------------------------------------
 
 
-def run_experiment(cfg: ExperimentConfig) -> dict:
+def run_experiment(cfg: ExperimentConfig) -> dict[str, Any]:
     from hapticlog.outputs import check_run_folder
     from hapticlog.train.api import pretrain_batched, train_lfd_batched
     from lerobot_policy_haptic_lfd import HapticLfdConfig
@@ -141,7 +149,7 @@ def run_experiment(cfg: ExperimentConfig) -> dict:
                 progress=cfg.progress,
             )
             enc_dirs.update({(m, s): d for s, d in zip(cfg.seeds, dirs, strict=True)})
-        action_dirs = {}
+        action_dirs: dict[str, Path] = {}
         if cfg.exploratory_actions:
             m = max(cfg.m_values)
             for name, sl in (
@@ -181,7 +189,7 @@ def run_experiment(cfg: ExperimentConfig) -> dict:
     with timer.stage("generate"):
         from hapticlog.train.inference import generate_motion
 
-        generated: dict[Case, np.ndarray] = {}
+        generated: dict[Case, npt.NDArray[np.float64]] = {}
         for run in runs:
             _, test = split_sponges(run.split)
             motions = generate_motion(run.model_dir, grid_forces[[by_name[n] for n in test]])
@@ -221,7 +229,13 @@ def run_experiment(cfg: ExperimentConfig) -> dict:
     return results
 
 
-def _write_comparison_rrd(cfg, played, generated, grid_forces, by_name) -> None:
+def _write_comparison_rrd(
+    cfg: ExperimentConfig,
+    played: dict[Case, Playback],
+    generated: dict[Case, npt.NDArray[np.float64]],
+    grid_forces: npt.NDArray[np.floating[Any]],
+    by_name: dict[str, int],
+) -> None:
     """Generated (pre-trained M_max and baseline, first seed) vs the demonstration playback on the
     first test sponge of the first split."""
     import rerun as rr

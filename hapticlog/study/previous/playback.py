@@ -4,9 +4,10 @@ simulator, in a pool of worker processes (one simulated arm each), behind the re
 from __future__ import annotations
 
 import multiprocessing
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.sponges import Sponge
 from hapticlog.study.config import STUDY_LIMITS
@@ -18,6 +19,8 @@ if TYPE_CHECKING:
 # -- stage 4: playback (worker processes) ------------------------------------------------------
 
 _robot: SimArm | None = None  # this worker's arm, made by _init_playback_worker
+# one playback: the motion's key, its sponge (Sponge.to_json, so it pickles small) and the motion (T, 3) m
+PlaybackTask = tuple[Case, dict[str, Any], npt.NDArray[np.float64]]
 
 
 def _init_playback_worker() -> None:
@@ -30,7 +33,7 @@ def _init_playback_worker() -> None:
     _robot = make_sim_robot()
 
 
-def _playback(task: tuple[Case, dict, np.ndarray]) -> Playback:
+def _playback(task: PlaybackTask) -> Playback:
     """Explore the sponge, then play `motion` open loop; the measured wipe frames."""
     from hapticlog.record.exploration import explore
     from hapticlog.replay.player import default_limits, replay_motion
@@ -54,7 +57,7 @@ def _playback(task: tuple[Case, dict, np.ndarray]) -> Playback:
     )
 
 
-def play_all(tasks: list[tuple[Case, dict, np.ndarray]], workers: int) -> dict[Case, Playback]:
+def play_all(tasks: list[PlaybackTask], workers: int) -> dict[Case, Playback]:
     if workers <= 1:
         _init_playback_worker()
         return {r.key: r for r in map(_playback, tasks)}

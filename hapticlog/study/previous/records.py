@@ -8,6 +8,9 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
+
+from hapticlog.errors import HapticlogError
 
 DEMONSTRATION = "demonstration"  # the method name of a demonstration's own motion, played back
 
@@ -48,11 +51,18 @@ class Playback:
     key: Case
     completed: bool
     refused: str | None = None
-    force: np.ndarray | None = None  # (frames, 6) N, N m
-    state: np.ndarray | None = None  # (frames, 3) m
+    force: npt.NDArray[np.float64] | None = None  # (frames, 6) N, N m
+    state: npt.NDArray[np.float64] | None = None  # (frames, 3) m
     peak_normal_force: float = float("nan")
 
     @property
     def played(self) -> bool:
         """Some frames were played (completed, or stopped by the force monitor); not refused."""
         return self.refused is None
+
+    @property
+    def frames(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """(force, state) of a played playback; a refused one has none to give."""
+        if self.force is None or self.state is None:
+            raise HapticlogError(f"the playback of {self.key} has no frames ({self.refused})")
+        return self.force, self.state

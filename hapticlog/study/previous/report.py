@@ -3,27 +3,32 @@
 from __future__ import annotations
 
 from pathlib import Path
+from types import ModuleType
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
-from hapticlog.study.previous.records import Case
+from hapticlog.study.previous.records import Case, Playback
+
+Results = dict[str, Any]  # results.json's content (hapticlog.study.previous.pipeline.run_experiment)
 
 
-def _variants(split_table: dict) -> list[str]:
+def _variants(split_table: dict[str, Any]) -> list[str]:
     return [k for k in split_table if k != "significance"]
 
 
-def _fmt(entry: dict, digits: int = 1) -> str:
+def _fmt(entry: dict[str, Any], digits: int = 1) -> str:
     return f"{entry['mean']:.{digits}f} ± {entry['std']:.{digits}f}"
 
 
-def _failures(entry: dict) -> str:
+def _failures(entry: dict[str, Any]) -> str:
     total = entry.get("playbacks")
     of = f" of {total}" if total is not None else ""
     return f"{entry['refused_playbacks']} refused, {entry['force_stopped_playbacks']} stopped{of}"
 
 
-def markdown_table(results: dict) -> str:
+def markdown_table(results: Results) -> str:
     splits = results["splits"]
     lines = ["# Results", ""]
     cfg = results.get("config", {})
@@ -103,7 +108,7 @@ def markdown_table(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _plt():
+def _plt() -> ModuleType:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -112,7 +117,7 @@ def _plt():
     return plt
 
 
-def plot_rmse(results: dict, metric: str, ylabel: str, path: Path, paper: bool = False) -> None:
+def plot_rmse(results: Results, metric: str, ylabel: str, path: Path, paper: bool = False) -> None:
     plt = _plt()
     splits = results["splits"]
     names = list(splits)
@@ -158,7 +163,7 @@ def plot_rmse(results: dict, metric: str, ylabel: str, path: Path, paper: bool =
     plt.close(fig)
 
 
-def plot_tsne(results: dict, names: list[str], path: Path, title: str) -> None:
+def plot_tsne(results: Results, names: list[str], path: Path, title: str) -> None:
     plt = _plt()
     latent = results["latent"]
     levels = latent["levels"]
@@ -185,7 +190,9 @@ def plot_tsne(results: dict, names: list[str], path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def plot_force_profile(played: dict, generated: dict, results: dict, path: Path) -> None:
+def plot_force_profile(
+    played: dict[Case, Playback], generated: dict[Case, npt.NDArray[np.float64]], results: Results, path: Path
+) -> None:
     """Paper Fig. 5: normal force and z motion on playback for one unseen sponge of the friction
     extrapolation split (low stiffness, high friction: k1-f3), first seed."""
     plt = _plt()
@@ -201,19 +208,19 @@ def plot_force_profile(played: dict, generated: dict, results: dict, path: Path)
         return
     sponge = keys[0].sponge
     m = max(cfg["m_values"])
-    ref = played[Case.demonstration(sponge)]
-    t = np.arange(len(ref.force)) / 100.0
+    ref_force, ref_state = played[Case.demonstration(sponge)].frames
+    t = np.arange(len(ref_force)) / 100.0
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
-    a1.plot(t, ref.force[:, 2], "k", lw=1.2, label="demonstrated motion, played back")
-    a2.plot(t, 1000 * ref.state[:, 2], "k", lw=1.2)
+    a1.plot(t, ref_force[:, 2], "k", lw=1.2, label="demonstrated motion, played back")
+    a2.plot(t, 1000 * ref_state[:, 2], "k", lw=1.2)
     for method, mm, colour in (("pretrained", m, "tab:orange"), ("baseline", None, "tab:blue")):
         key = Case(split, method, mm, cfg["seeds"][0], sponge)
         if key in played and played[key].played:
-            r = played[key]
-            tt = np.arange(len(r.force)) / 100.0
+            force, state = played[key].frames
+            tt = np.arange(len(force)) / 100.0
             label = f"pre-trained M={m}" if method == "pretrained" else "baseline (no pre-training)"
-            a1.plot(tt, r.force[:, 2], color=colour, lw=1, label=label)
-            a2.plot(tt, 1000 * r.state[:, 2], color=colour, lw=1)
+            a1.plot(tt, force[:, 2], color=colour, lw=1, label=label)
+            a2.plot(tt, 1000 * state[:, 2], color=colour, lw=1)
     a1.set_ylabel("normal force fz, N")
     a2.set_ylabel("end-effector z, mm")
     a2.set_xlabel("time in wipe, s")
@@ -224,7 +231,13 @@ def plot_force_profile(played: dict, generated: dict, results: dict, path: Path)
     plt.close(fig)
 
 
-def write_all(results: dict, out: Path, *, played: dict | None = None, generated: dict | None = None) -> None:
+def write_all(
+    results: Results,
+    out: Path,
+    *,
+    played: dict[Case, Playback] | None = None,
+    generated: dict[Case, npt.NDArray[np.float64]] | None = None,
+) -> None:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.md").write_text(markdown_table(results))

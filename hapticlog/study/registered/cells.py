@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 from hapticlog.errors import HapticlogError
 from hapticlog.study.config import SPLITS
@@ -86,7 +87,7 @@ class Cell:
             *NO_DECODER,
         ]
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
 
 
@@ -98,7 +99,7 @@ def _grid() -> dict[str, Cell]:
     """Registration 1's 12 sensitivity cells; the one with the template cell's settings is that cell
     itself (named `template`), so `--config grid --out DIR` reuses DIR/template instead of computing
     it again."""
-    out = {}
+    out: dict[str, Cell] = {}
     for sensor in SENSORS:
         for contact in (False, True):
             for demo in (False, True):

@@ -9,26 +9,43 @@ registration 1's (hapticlog.study.registered.statistics); what differs is which 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.study.registered.cells import PRETRAINED, Cell
-from hapticlog.study.registered.statistics import ENDPOINTS, SESOI, case_table, holm, holm_alpha, paired
+from hapticlog.study.registered.records import ReplicateRecord
+from hapticlog.study.registered.statistics import (
+    ENDPOINTS,
+    SESOI,
+    Failed,
+    Paired,
+    Values,
+    case_table,
+    holm,
+    holm_alpha,
+    paired,
+)
+
+F64 = npt.NDArray[np.float64]
 
 COMPLETION = 0.8  # F2: each model completes at least this share of its playbacks in the split
 CONTROLS = ("random_encoder", "pca5")
 
 
-def complete_pairs(va: np.ndarray, vb: np.ndarray) -> np.ndarray:
+def complete_pairs(va: F64, vb: F64) -> F64:
     """F3: per replicate, the mean over the sponges where both completed of (E_B - E_A); replicates
     with no such sponge are left out. va, vb: (R, n) with NaN at failures."""
     both = ~np.isnan(va) & ~np.isnan(vb)
     keep = both.any(axis=1)
     diff = np.where(both, vb - va, 0.0)
-    return diff[keep].sum(axis=1) / both[keep].sum(axis=1)
+    d: F64 = diff[keep].sum(axis=1) / both[keep].sum(axis=1)
+    return d
 
 
-def _test(d: np.ndarray, alpha: float) -> dict:
+def _test(d: F64, alpha: float) -> Paired:
     """paired() where there are at least two replicates to resample; otherwise no test (p = 1)."""
     if len(d) < 2:
         return {
@@ -41,7 +58,9 @@ def _test(d: np.ndarray, alpha: float) -> dict:
     return paired(d, alpha=alpha)
 
 
-def compare(values: dict, failed: dict, endpoint: str, a: str, b: str, splits) -> dict[str, dict]:
+def compare(
+    values: Values, failed: Failed, endpoint: str, a: str, b: str, splits: Sequence[str]
+) -> dict[str, dict[str, Any]]:
     """A against B in every split by F1-F3, Holm over the splits for the endpoint and, separately,
     for the failure proportions."""
     d = {s: complete_pairs(values[(endpoint, s, a)], values[(endpoint, s, b)]) for s in splits}
@@ -49,7 +68,7 @@ def compare(values: dict, failed: dict, endpoint: str, a: str, b: str, splits) -
     ps = [_test(d[s], 0.05)["p"] for s in splits]
     fps = [_test(f[s], 0.05)["p"] for s in splits]
     adj, levels, fadj = holm(ps), holm_alpha(ps), holm(fps)
-    out = {}
+    out: dict[str, dict[str, Any]] = {}
     for j, s in enumerate(splits):
         completed_a = 1.0 - float(failed[(s, a)].mean())
         completed_b = 1.0 - float(failed[(s, b)].mean())
@@ -69,17 +88,17 @@ def compare(values: dict, failed: dict, endpoint: str, a: str, b: str, splits) -
     return out
 
 
-def _beats(r: dict) -> bool:
-    return r["interpretable"] and r["p_holm"] < 0.05 and r["mean"] > 0
+def _beats(r: dict[str, Any]) -> bool:
+    return bool(r["interpretable"] and r["p_holm"] < 0.05 and r["mean"] > 0)
 
 
-def gate(cmp: dict[str, dict]) -> dict:
+def gate(cmp: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """The positive control: oracle (A) better than mean_demo (B) in at least 3 of 4 splits."""
     better = [s for s, r in cmp.items() if _beats(r)]
     return {"passed": len(better) >= 3, "splits": better}
 
 
-def verdict(cmp: dict[str, dict], endpoint: str, gate_passed: bool) -> dict:
+def verdict(cmp: dict[str, dict[str, Any]], endpoint: str, gate_passed: bool) -> dict[str, Any]:
     """The decision rule of registration 2 for A (the method) against B on one endpoint."""
     sig = [s for s, r in cmp.items() if _beats(r) and not r["a_fails_more"]]
     below = [s for s, r in cmp.items() if r["interpretable"] and r["ci"][1] < SESOI[endpoint]]
@@ -105,14 +124,16 @@ def verdict(cmp: dict[str, dict], endpoint: str, gate_passed: bool) -> dict:
     }
 
 
-def h3(values: dict, failed: dict, endpoint: str, a: str, splits, supported_in: list[str]) -> dict:
+def h3(
+    values: Values, failed: Failed, endpoint: str, a: str, splits: Sequence[str], supported_in: list[str]
+) -> dict[str, Any]:
     """A against each fixed projection in every split, Holm over the 8 comparisons; the attribution
     for the splits that supported H1 (H2)."""
     keys = [(b, s) for b in CONTROLS for s in splits]
     d = {(b, s): complete_pairs(values[(endpoint, s, a)], values[(endpoint, s, b)]) for b, s in keys}
     ps = [_test(d[k], 0.05)["p"] for k in keys]
     adj, levels = holm(ps), holm_alpha(ps)
-    rows = {}
+    rows: dict[str, dict[str, Any]] = {}
     for i, (b, s) in enumerate(keys):
         interp = all(1.0 - float(failed[(s, m)].mean()) >= COMPLETION for m in (a, b)) and len(d[(b, s)]) >= 2
         rows[f"{b}/{s}"] = {**_test(d[(b, s)], levels[i]), "p_holm": adj[i], "interpretable": bool(interp)}
@@ -123,7 +144,7 @@ def h3(values: dict, failed: dict, endpoint: str, a: str, splits, supported_in: 
     return {"comparisons": rows, "attribution": attribution if supported_in else None}
 
 
-def m_trend(values: dict, failed: dict, cell: Cell, endpoint: str, gate_passed: bool) -> dict:
+def m_trend(values: Values, failed: Failed, cell: Cell, endpoint: str, gate_passed: bool) -> dict[str, Any]:
     """H4 on the (split, sponge) cases where all five pretrained_M completed, and the failure
     proportion's slope on all cases, both against log10 M."""
     logm = np.log10(np.asarray(cell.m_values, dtype=float))
@@ -135,8 +156,9 @@ def m_trend(values: dict, failed: dict, cell: Cell, endpoint: str, gate_passed: 
     keep = all_ok.any(axis=1)
     per_m = np.where(all_ok[..., None], v, 0.0)[keep].sum(axis=1) / all_ok[keep].sum(axis=1)[:, None]
 
-    def slope(rows: np.ndarray) -> np.ndarray:  # no slope from a single M (hapticlog demo)
-        return np.round([np.polyfit(logm, row, 1)[0] for row in rows], 9) if len(logm) > 1 else np.zeros(len(rows))
+    def slope(rows: F64) -> F64:  # no slope from a single M (hapticlog demo)
+        s: F64 = np.round([np.polyfit(logm, row, 1)[0] for row in rows], 9) if len(logm) > 1 else np.zeros(len(rows))
+        return s
 
     slopes, fail_slopes = slope(per_m), slope(fail.mean(axis=1))
     res = _test(np.asarray(slopes), 0.05)
@@ -153,10 +175,10 @@ def m_trend(values: dict, failed: dict, cell: Cell, endpoint: str, gate_passed: 
     }
 
 
-def summary(values: dict, failed: dict) -> dict:
+def summary(values: Values, failed: Failed) -> dict[str, Any]:
     """Per model and split: failures, and each endpoint's mean over completed playbacks (per
     replicate, then over the replicates that completed any) with its bootstrap interval."""
-    out: dict = {}
+    out: dict[str, Any] = {}
     for (endpoint, split, model), v in values.items():
         ok = ~np.isnan(v)
         keep = ok.any(axis=1)
@@ -169,7 +191,7 @@ def summary(values: dict, failed: dict) -> dict:
     return out
 
 
-def analyse(records: list[dict], cell: Cell) -> dict:
+def analyse(records: list[ReplicateRecord], cell: Cell) -> dict[str, Any]:
     values, failed = case_table(records)
     a = f"{PRETRAINED}_{cell.m_max}"
     control = {e: compare(values, failed, e, "oracle", "mean_demo", cell.splits) for e in ("force_rmse", "z_rmse")}
@@ -179,7 +201,7 @@ def analyse(records: list[dict], cell: Cell) -> dict:
         for e in ENDPOINTS
         for b in ("baseline", "random_encoder", "pca5", "baseline_pool_norm", "mean_demo")
     }
-    out: dict = {
+    out: dict[str, Any] = {
         "rule": "registration 2 (docs/preregistration2.md, section 3)",
         "completion_threshold": COMPLETION,
         "positive_control": {"gate": the_gate, "force_rmse": control["force_rmse"], "z_rmse": control["z_rmse"]},

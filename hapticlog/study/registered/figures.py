@@ -6,14 +6,16 @@ the study needs them."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.study.config import PAPER_FORCE_RMSE
-from hapticlog.study.registered.results import TITLES, UNITS, cell_models, model_order, registration
+from hapticlog.study.registered.results import TITLES, UNITS, Results, cell_models, model_order, registration
 
 
-def write_figures(results: dict, out: Path, replicates_dir: Path) -> None:
+def write_figures(results: Results, out: Path, replicates_dir: Path) -> None:
     """Every figure into `out`; the force profiles and the t-SNE only when replicate 0's profiles exist."""
     _endpoints_png(results, out / "endpoints.png")
     _trend_png(results, out / "m_trend.png")
@@ -27,7 +29,7 @@ def write_figures(results: dict, out: Path, replicates_dir: Path) -> None:
         _tsne_png(results, data, out / "latent_tsne.png")
 
 
-def _endpoints_png(results: dict, path: Path) -> None:
+def _endpoints_png(results: Results, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     models = cell_models(results)
@@ -60,7 +62,7 @@ def _endpoints_png(results: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def _trend_png(results: dict, path: Path) -> None:
+def _trend_png(results: Results, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
@@ -80,7 +82,7 @@ def _trend_png(results: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def _failures_png(results: dict, path: Path) -> None:
+def _failures_png(results: Results, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     models = cell_models(results)
@@ -99,7 +101,7 @@ def _failures_png(results: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def _probe_png(results: dict, path: Path) -> None:
+def _probe_png(results: Results, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     per = results["probe_r2_per_replicate"]
@@ -116,7 +118,7 @@ def _probe_png(results: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def _profiles_png(results: dict, data: dict, path: Path) -> None:
+def _profiles_png(results: Results, data: dict[str, npt.NDArray[np.floating[Any]]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     m_max = f"pretrained_{max(results['cell']['m_values'])}"
@@ -144,7 +146,7 @@ def _profiles_png(results: dict, data: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def _tsne_png(results: dict, data: dict, path: Path) -> None:
+def _tsne_png(results: Results, data: dict[str, npt.NDArray[np.floating[Any]]], path: Path) -> None:
     import matplotlib.pyplot as plt
     from sklearn.manifold import TSNE
 

@@ -6,16 +6,57 @@ the replicate record are hapticlog.study.registered.replicate's."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, NotRequired, TypedDict
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.sponges import GRID
 from hapticlog.study.config import split_sponges
 from hapticlog.study.registered.cells import PRETRAINED, Cell
 
+if TYPE_CHECKING:
+    import torch
+
+    from lerobot_policy_haptic_lfd import HapticLfdConfig, HapticLfdPolicy
+
 GRID_NAMES = list(GRID)
 FIXED_LOGVAR = -30.0  # a fixed projection's "posterior": std 3e-7, so sampling z changes nothing
+
+F32 = npt.NDArray[np.float32]
+F64 = npt.NDArray[np.float64]
+Floats = npt.NDArray[np.floating[Any]]  # float32 or float64
+Stats = dict[str, dict[str, "torch.Tensor"]]  # the plugin's compute_stats: key -> {"min", "max"}
+# raw explorations (E, 400, 6) -> (mu, logvar) side by side (E, 2L); Encoder.posterior makes it float32
+PosteriorFn = Callable[[F32], Floats]
+Pre = Callable[[dict[str, Any]], dict[str, Any]]  # the plugin's pre-processor pipeline, called on a batch
+
+
+class LabData(TypedDict):
+    """A replicate's lab recordings (hapticlog.study.registered.replicate.lab_data)."""
+
+    grid_force: F32  # (12, 400, 6) the grid sponges' explorations
+    demo_state: F64  # (12, 2000, 3) their demonstrations' measured wipe, m
+    demo_force: F64  # (12, 2000, 6)
+    grid_labels: F64  # (12, 2) log k, log mu
+    probe_force: F32  # (P, 400, 6) random sponges' explorations
+    probe_labels: F64  # (P, 2)
+
+
+class DecoderJob(TypedDict):
+    """One model of step 2: its training pairs, test inputs and seed (see train_decoders)."""
+
+    split: str
+    model: str
+    x: F32  # (N, 2L) posteriors of a frozen encoder, or (N, 2400) scaled explorations (joint)
+    y: F32  # (N, 6000) scaled motions
+    test: list[str]  # the split's test sponges
+    stats: Stats
+    seed: int
+    z_test: NotRequired[F32]  # frozen: the test sponges' latent means
+    x_test: NotRequired[F32]  # joint: the test sponges' raw explorations
 
 
 # -- encoders: step 1 and the frozen controls ------------------------------------------------------
@@ -24,43 +65,43 @@ FIXED_LOGVAR = -30.0  # a fixed projection's "posterior": std 3e-7, so sampling 
 class Encoder:
     """What a frozen encoder gives step 2: (mu, logvar) of raw explorations, and its statistics."""
 
-    def __init__(self, name: str, posterior_fn, force_stats: dict | None) -> None:
+    def __init__(self, name: str, posterior_fn: PosteriorFn, force_stats: Stats | None) -> None:
         self.name = name
         self._fn = posterior_fn
         self.force_stats = force_stats
 
-    def posterior(self, forces: np.ndarray) -> np.ndarray:
+    def posterior(self, forces: npt.ArrayLike) -> F32:
         return np.asarray(self._fn(np.asarray(forces, np.float32)), np.float32)
 
 
-def _policy_posterior(policy, pre):
+def _policy_posterior(policy: HapticLfdPolicy, pre: Pre) -> PosteriorFn:
     import torch
 
-    def fn(forces):
+    def fn(forces: F32) -> Floats:
         with torch.no_grad():
             x = pre({"observation.force": torch.from_numpy(np.ascontiguousarray(forces))})["observation.force"]
-            return torch.cat(policy.encode(x.float()), -1).numpy()
+            out: Floats = torch.cat(policy.encode(x.float()), -1).numpy()
+            return out
 
     return fn
 
 
-def policy_config(cell: Cell, **extra):
+def policy_config(cell: Cell, **extra: Any) -> HapticLfdConfig:
     import lerobot_policy_haptic_lfd as plugin
 
     fields = {**plugin.architecture_fields(cell.architecture), "hidden_dim": cell.hidden_dim}
     return plugin.HapticLfdConfig(device="cpu", lfd_epochs=cell.lfd_epochs, **fields, **extra)
 
 
-def scaled_forces(config, stats: dict, forces: np.ndarray) -> np.ndarray:
+def scaled_forces(config: HapticLfdConfig, stats: Stats, forces: npt.ArrayLike) -> F32:
     """Explorations through the plugin's own pre-processor (low-pass, min-max to [0, 0.9])."""
     from hapticlog.train.api import scale_batch
 
-    return scale_batch(_pre(config, stats), np.asarray(forces, np.float32))[0].numpy()
+    x: F32 = scale_batch(_pre(config, stats), np.asarray(forces, np.float32))[0].numpy()
+    return x
 
 
-def build_encoders(
-    cell: Cell, subsets: dict[int, np.ndarray], seeds: dict[str, int], workdir: Path
-) -> dict[str, Encoder]:
+def build_encoders(cell: Cell, subsets: dict[int, F32], seeds: dict[str, int], workdir: Path) -> dict[str, Encoder]:
     """pretrained_M for every M (step 1 on the replicate's M explorations), the untrained random
     encoder and PCA-5 (both with the M_max set's statistics). The oracle needs labels, not
     explorations: see `oracle_posterior`."""
@@ -96,26 +137,30 @@ def build_encoders(
     # whiten: unit-variance components, the scale of a VAE latent under its N(0, I) prior
     pca = PCA(n_components=config.latent_dim, whiten=True, random_state=0).fit(scaled_forces(config, stats, big))
 
-    def pca_posterior(forces):
+    def pca_posterior(forces: F32) -> Floats:
         mu = pca.transform(scaled_forces(config, stats, forces))
-        return np.concatenate([mu, np.full_like(mu, FIXED_LOGVAR)], -1)
+        out: Floats = np.concatenate([mu, np.full_like(mu, FIXED_LOGVAR)], -1)
+        return out
 
     encoders["pca5"] = Encoder("pca5", pca_posterior, stats)
     return encoders
 
 
-def oracle_posterior(labels: np.ndarray, train_labels: np.ndarray, latent: int) -> np.ndarray:
+def oracle_posterior(labels: F64, train_labels: F64, latent: int) -> F32:
     """The true (log k, log mu), standardised on the split's training sponges, zero-padded to the
     latent size, as a fixed posterior."""
     mu = (labels - train_labels.mean(0)) / train_labels.std(0)
     mu = np.concatenate([mu, np.zeros((len(mu), latent - mu.shape[1]))], -1)
-    return np.concatenate([mu, np.full_like(mu, FIXED_LOGVAR)], -1).astype(np.float32)
+    posterior: F32 = np.concatenate([mu, np.full_like(mu, FIXED_LOGVAR)], -1).astype(np.float32)
+    return posterior
 
 
 # -- step 2 and generation -------------------------------------------------------------------------
 
 
-def train_decoders(config, jobs: list[dict], joint: bool) -> tuple[list, set[int]]:
+def train_decoders(
+    config: HapticLfdConfig, jobs: list[DecoderJob], joint: bool
+) -> tuple[list[HapticLfdPolicy | None], set[int]]:
     """Train the jobs' motion decoders in one batched loop (each job: x (N, 2400) scaled
     explorations or posterior (N, 2L), y (N, 6000) scaled motions, seed). A model whose loss becomes
     non-finite is a failure: it is dropped and the rest retrained without it."""
@@ -158,21 +203,22 @@ def train_decoders(config, jobs: list[dict], joint: bool) -> tuple[list, set[int
         except DivergedError as err:
             failed.add(live[err.model_index])
             continue
-        out: list = [None] * len(jobs)
+        out: list[HapticLfdPolicy | None] = [None] * len(jobs)
         for k, i in enumerate(live):
             out[i] = policies[k].eval()
         return out, failed
 
 
-def scaled_motion(config, stats: dict, forces: np.ndarray, motion: np.ndarray) -> np.ndarray:
+def scaled_motion(config: HapticLfdConfig, stats: Stats, forces: npt.ArrayLike, motion: npt.ArrayLike) -> F32:
     """Motions (N, 2000, 3) in metres scaled by the plugin's pre-processor, as step 2 sees them."""
     from hapticlog.train.api import scale_batch
 
     f32 = np.float32
-    return scale_batch(_pre(config, stats), np.asarray(forces, f32), np.asarray(motion, f32))[1].numpy()
+    y: F32 = scale_batch(_pre(config, stats), np.asarray(forces, f32), np.asarray(motion, f32))[1].numpy()
+    return y
 
 
-def decode(config, policy, stats: dict, z: np.ndarray) -> np.ndarray:
+def decode(config: HapticLfdConfig, policy: HapticLfdPolicy, stats: Stats, z: npt.ArrayLike) -> F64:
     """Motions in metres (B, 2000, 3) from latent means z (B, L): the model's motion decoder, then
     the plugin's post-processor with the model's motion statistics."""
     import torch
@@ -182,10 +228,13 @@ def decode(config, policy, stats: dict, z: np.ndarray) -> np.ndarray:
     _, post = plugin.make_haptic_lfd_pre_post_processors(config, dataset_stats=stats)
     with torch.no_grad():
         scaled = policy.decode_motion(torch.from_numpy(np.ascontiguousarray(z, np.float32)), dropout=False)
-        return post(scaled).numpy().astype(np.float64)
+        motion: F64 = post(scaled).numpy().astype(np.float64)
+        return motion
 
 
-def generate_all(cell: Cell, encoders: dict[str, Encoder], lab: dict, seeds: dict[str, int]) -> tuple[dict, dict, dict]:
+def generate_all(
+    cell: Cell, encoders: dict[str, Encoder], lab: LabData, seeds: dict[str, int]
+) -> tuple[dict[tuple[str, str, str], F64], dict[tuple[str, str], str], dict[tuple[str, str], Floats]]:
     """Every model's generated motion on every test sponge of every split, the failures of
     training, and the trained joint encoders' latent means of the lab explorations (grid, then
     probe): ({(split, model, sponge): motion (2000, 3)}, {(split, model): reason},
@@ -194,12 +243,13 @@ def generate_all(cell: Cell, encoders: dict[str, Encoder], lab: dict, seeds: dic
 
     config = policy_config(cell)
     L = config.latent_dim
-    motions: dict[tuple[str, str, str], np.ndarray] = {}
+    motions: dict[tuple[str, str, str], F64] = {}
     failures: dict[tuple[str, str], str] = {}
-    joint_latents: dict[tuple[str, str], np.ndarray] = {}
+    joint_latents: dict[tuple[str, str], Floats] = {}
     all_lab = np.concatenate([lab["grid_force"], lab["probe_force"]])
     index = {n: i for i, n in enumerate(GRID_NAMES)}
-    frozen_jobs, joint_jobs = [], []
+    frozen_jobs: list[DecoderJob] = []
+    joint_jobs: list[DecoderJob] = []
     for s_i, split in enumerate(cell.splits):
         train, test = split_sponges(split)
         tr, te = [index[n] for n in train], [index[n] for n in test]
@@ -257,10 +307,10 @@ def generate_all(cell: Cell, encoders: dict[str, Encoder], lab: dict, seeds: dic
     for jobs, joint in ((frozen_jobs, False), (joint_jobs, True)):
         policies, failed = train_decoders(config, jobs, joint)
         for i, job in enumerate(jobs):
-            if i in failed:
+            policy = policies[i]
+            if i in failed or policy is None:  # None only for a failed job
                 failures[(job["split"], job["model"])] = "training diverged (non-finite loss)"
                 continue
-            policy = policies[i]
             if joint:
                 encode = _policy_posterior(policy, _pre(config, job["stats"]))
                 z = encode(np.asarray(job["x_test"], np.float32))[:, :L]
@@ -272,7 +322,8 @@ def generate_all(cell: Cell, encoders: dict[str, Encoder], lab: dict, seeds: dic
     return motions, failures, joint_latents
 
 
-def _pre(config, stats):
+def _pre(config: HapticLfdConfig, stats: Stats) -> Pre:
     import lerobot_policy_haptic_lfd as plugin
 
-    return plugin.make_haptic_lfd_pre_post_processors(config, dataset_stats=stats)[0]
+    pre: Pre = plugin.make_haptic_lfd_pre_post_processors(config, dataset_stats=stats)[0]
+    return pre

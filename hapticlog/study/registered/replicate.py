@@ -25,17 +25,34 @@ import math
 import os
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, NotRequired, TypedDict
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.episode import EXPLORATION_FRAMES
 from hapticlog.errors import HapticlogError
 from hapticlog.sponges import GRID, random_sponge
 from hapticlog.study.config import STUDY_LIMITS, split_sponges
 from hapticlog.study.registered.cells import JOINT_MODELS, POOL_SEED, Cell
-from hapticlog.study.registered.models import GRID_NAMES, build_encoders, generate_all
+from hapticlog.study.registered.models import GRID_NAMES, LabData, build_encoders, generate_all
+from hapticlog.study.registered.records import CaseRecord, Endpoints, ReplicateRecord
+
+if TYPE_CHECKING:
+    from hapticlog.record.demonstrator import DemonstratorConfig
+    from hapticlog.robots.lab_iiwa import LabIiwa
+
+F64 = npt.NDArray[np.float64]
+
+
+class Played(TypedDict):
+    """One playback: completed or why not, and the normal force over the wipe frames played."""
+
+    completed: bool
+    failure: str | None
+    fz: NotRequired[F64]  # absent when the motion was refused (nothing played)
 
 
 def replicate_seeds(cell: Cell, r: int) -> dict[str, int]:
@@ -47,15 +64,15 @@ def replicate_seeds(cell: Cell, r: int) -> dict[str, int]:
 # -- lab data --------------------------------------------------------------------------------------
 
 
-def lab_robot(cell: Cell, seed: int):
-    from hapticlog.robots import LabIiwa, LabIiwaConfig
+def lab_robot(cell: Cell, seed: int) -> LabIiwa:
+    from hapticlog.robots.lab_iiwa import LabIiwa, LabIiwaConfig
 
     robot = LabIiwa(LabIiwaConfig(seed=seed, sensor=cell.sensor, contact_variability=cell.contact_variability))
     robot.connect()
     return robot
 
 
-def _demonstrator(cell: Cell, seed: int):
+def _demonstrator(cell: Cell, seed: int) -> DemonstratorConfig:
     from hapticlog.record.lab_demonstrator import lab_demonstrator_config
 
     if cell.demonstrator_variability:
@@ -63,7 +80,7 @@ def _demonstrator(cell: Cell, seed: int):
     return lab_demonstrator_config(seed=seed, variability=False, force_jitter=0.0)
 
 
-def lab_data(cell: Cell, robot, seeds: dict[str, int]) -> dict[str, np.ndarray]:
+def lab_data(cell: Cell, robot: LabIiwa, seeds: dict[str, int]) -> LabData:
     """The replicate's lab recordings: exploration + demonstration of every grid sponge (its trial
     0), and explorations of `probe_explorations` random sponges with their labels."""
     from hapticlog.record.demonstrator import demonstrate
@@ -95,7 +112,7 @@ def lab_data(cell: Cell, robot, seeds: dict[str, int]) -> dict[str, np.ndarray]:
     }
 
 
-def draw_subsets(cell: Cell, r: int, pool_forces: np.ndarray) -> dict[int, np.ndarray]:
+def draw_subsets(cell: Cell, r: int, pool_forces: npt.NDArray[np.float32]) -> dict[int, npt.NDArray[np.float32]]:
     """Replicate r's step-1 sets: for each M, M pool explorations drawn without replacement,
     independently per M (not nested). Only these travel to wherever the replicate runs."""
     rng = np.random.default_rng(replicate_seeds(cell, r)["subsets"])
@@ -105,7 +122,7 @@ def draw_subsets(cell: Cell, r: int, pool_forces: np.ndarray) -> dict[int, np.nd
 # -- playback and endpoints ------------------------------------------------------------------------
 
 
-def play(robot, sponge_name: str, motion: np.ndarray) -> dict:
+def play(robot: LabIiwa, sponge_name: str, motion: F64) -> Played:
     """The standard exploration, then `motion` open loop on the sponge's trial 0, behind the replay
     checks; what was measured over the wipe, or why nothing or not everything was played."""
     from hapticlog.record.exploration import explore
@@ -128,11 +145,11 @@ def play(robot, sponge_name: str, motion: np.ndarray) -> dict:
     return {"completed": True, "failure": None, "fz": result.episode.force[:, 2]}
 
 
-def _rms(a: np.ndarray) -> float:
+def _rms(a: F64) -> float:
     return float(np.sqrt(np.mean(np.square(a))))
 
 
-def endpoints(cell: Cell, motion: np.ndarray, demo_state: np.ndarray, demo_fz: np.ndarray, played: dict) -> dict:
+def endpoints(cell: Cell, motion: F64, demo_state: F64, demo_fz: F64, played: Played) -> Endpoints:
     """Normal-force RMSE (N), z-motion and xyz-motion RMSE (mm) over wipe frames wipe_start..1999;
     None where the case failed (the analysis imputes the worst value)."""
     w = slice(cell.wipe_start, None)
@@ -150,7 +167,7 @@ def endpoints(cell: Cell, motion: np.ndarray, demo_state: np.ndarray, demo_fz: n
 # -- latent analysis (H5) --------------------------------------------------------------------------
 
 
-def probe_r2(z: np.ndarray, labels: np.ndarray) -> list[float]:
+def probe_r2(z: npt.NDArray[np.floating[Any]], labels: F64) -> list[float]:
     """5-fold cross-validated R^2 of a ridge probe (RidgeCV) from latents to log k and to log mu."""
     from sklearn.linear_model import RidgeCV
     from sklearn.model_selection import KFold, cross_val_score
@@ -165,7 +182,13 @@ def probe_r2(z: np.ndarray, labels: np.ndarray) -> list[float]:
 # -- one replicate ---------------------------------------------------------------------------------
 
 
-def run_replicate(cell: Cell, r: int, subsets: dict[int, np.ndarray], keep_profiles: bool = False, say=print) -> dict:
+def run_replicate(
+    cell: Cell,
+    r: int,
+    subsets: dict[int, npt.NDArray[np.float32]],
+    keep_profiles: bool = False,
+    say: Callable[[str], None] = print,
+) -> ReplicateRecord:
     """Everything of replicate r, in memory (it writes nothing, so it can run on any machine): the
     record, and under "_arrays" (with keep_profiles) the force profiles and latents the figures
     draw. The caller saves it with `save_replicate`. All of it runs single-threaded (torch, BLAS,
@@ -177,7 +200,9 @@ def run_replicate(cell: Cell, r: int, subsets: dict[int, np.ndarray], keep_profi
         return _run_replicate(cell, r, subsets, keep_profiles, say)
 
 
-def _run_replicate(cell: Cell, r: int, subsets: dict[int, np.ndarray], keep_profiles: bool, say) -> dict:
+def _run_replicate(
+    cell: Cell, r: int, subsets: dict[int, npt.NDArray[np.float32]], keep_profiles: bool, say: Callable[[str], None]
+) -> ReplicateRecord:
     t0 = time.perf_counter()
     seeds = replicate_seeds(cell, r)
     timing: dict[str, float] = {}
@@ -195,14 +220,15 @@ def _run_replicate(cell: Cell, r: int, subsets: dict[int, np.ndarray], keep_prof
             stage("step1")
             motions, train_failures, joint_latents = generate_all(cell, encoders, lab, seeds)
             stage("step2")
-            latents = {
+            latents: dict[str, npt.NDArray[np.floating[Any]]] = {
                 name: enc.posterior(np.concatenate([lab["grid_force"], lab["probe_force"]]))[:, :5]
                 for name, enc in encoders.items()
             }
         labels = np.concatenate([lab["grid_labels"], lab["probe_labels"]])
         index = {n: i for i, n in enumerate(GRID_NAMES)}
-        cases, profiles = [], {}
-        demo_played: dict[str, dict] = {}  # one playback of a sponge's demonstration serves every split
+        cases: list[CaseRecord] = []
+        profiles: dict[str, F64] = {}
+        demo_played: dict[str, Played] = {}  # one playback of a sponge's demonstration serves every split
         for (split, model, sponge), motion in sorted(motions.items()):
             i = index[sponge]
             if model == "demonstration":
@@ -211,9 +237,8 @@ def _run_replicate(cell: Cell, r: int, subsets: dict[int, np.ndarray], keep_prof
                 played = demo_played[sponge]
             else:
                 played = play(robot, sponge, motion)
-            rec = {"split": split, "model": model, "sponge": sponge, "_played": played}
-            rec.update(endpoints(cell, motion, lab["demo_state"][i], lab["demo_force"][i, :, 2], played))
-            cases.append(rec)
+            ends = endpoints(cell, motion, lab["demo_state"][i], lab["demo_force"][i, :, 2], played)
+            cases.append({"split": split, "model": model, "sponge": sponge, **ends})
             if keep_profiles and played.get("fz") is not None and sponge == split_sponges(split)[1][0]:
                 profiles[f"{split}/{model}/{sponge}"] = played["fz"]
         for (split, model), reason in train_failures.items():
@@ -238,10 +263,10 @@ def _run_replicate(cell: Cell, r: int, subsets: dict[int, np.ndarray], keep_prof
         per_split = [probe_r2(z, labels) for (s, m), z in joint_latents.items() if m == model]
         if per_split:
             r2[model] = np.mean(per_split, axis=0).tolist()
-    record: dict[str, Any] = {
+    record: ReplicateRecord = {
         "replicate": r,
         "seeds": seeds,
-        "cases": [{k: v for k, v in c.items() if k != "_played"} for c in cases],
+        "cases": cases,
         "probe_r2": r2,
         "timing_s": {k: round(v, 1) for k, v in timing.items()},
     }
@@ -251,14 +276,14 @@ def _run_replicate(cell: Cell, r: int, subsets: dict[int, np.ndarray], keep_prof
             profiles[f"{split}/reference/{first}"] = lab["demo_force"][index[first], :, 2]
         first_split = cell.splits[0]
         latents["baseline"] = joint_latents.get((first_split, "baseline"), np.zeros((len(labels), 5)))
-        arrays: dict[str, np.ndarray] = {"labels": labels, **profiles}
+        arrays: dict[str, npt.NDArray[np.floating[Any]]] = {"labels": labels, **profiles}
         arrays.update({f"latent/{k}": v for k, v in latents.items()})
         record["_arrays"] = arrays
     record["timing_s"]["total"] = round(time.perf_counter() - t0, 1)
     return record
 
 
-def save_replicate(out: Path, record: dict) -> dict:
+def save_replicate(out: Path, record: ReplicateRecord) -> ReplicateRecord:
     """out/replicates/rNN.json (written to a temporary name, then renamed: a file there is a
     finished replicate) and rNN_profiles.npz for the arrays; returns the record without them."""
     rep = out / "replicates"
@@ -266,16 +291,17 @@ def save_replicate(out: Path, record: dict) -> dict:
     r = record["replicate"]
     arrays = record.pop("_arrays", None)
     if arrays is not None:
-        np.savez_compressed(rep / f"r{r:02d}_profiles.npz", **arrays)
+        # numpy's stub cannot tell that no key is its allow_pickle keyword
+        np.savez_compressed(rep / f"r{r:02d}_profiles.npz", **arrays)  # type: ignore[arg-type]
     tmp = rep / f"r{r:02d}.json.tmp"
     tmp.write_text(json.dumps(record, indent=1) + "\n")
     os.replace(tmp, rep / f"r{r:02d}.json")
     return record
 
 
-def load_replicates(out: Path, replicates: int) -> dict[int, dict]:
+def load_replicates(out: Path, replicates: int) -> dict[int, ReplicateRecord]:
     rep = out / "replicates"
-    found = {}
+    found: dict[int, ReplicateRecord] = {}
     for r in range(replicates):
         path = rep / f"r{r:02d}.json"
         if path.is_file():
@@ -291,7 +317,7 @@ def load_replicates(out: Path, replicates: int) -> dict[int, dict]:
     return found
 
 
-def _replicate_problem(rec, r: int) -> str | None:
+def _replicate_problem(rec: object, r: int) -> str | None:
     """What makes a replicate file's record unusable, or None: the parts the driver's progress,
     estimate and report read before the analysis (which checks the values themselves)."""
     if not isinstance(rec, dict):
@@ -307,7 +333,7 @@ def _replicate_problem(rec, r: int) -> str | None:
     return None
 
 
-def ensure_pool(cell: Cell, out: Path, workers: int, ray: str | None = None) -> np.ndarray:
+def ensure_pool(cell: Cell, out: Path, workers: int, ray: str | None = None) -> npt.NDArray[np.float32]:
     """The sim pool: `pool_size` explorations on random sponges, recorded once (seed POOL_SEED)
     as a hapticlog exploration dataset at out/data/pool, resumed if an earlier run stopped; on the
     Ray cluster at `ray` when given."""

@@ -9,14 +9,14 @@ import numpy as np
 
 from hapticlog.study.config import PAPER_FORCE_RMSE
 from hapticlog.study.registered.figures import write_figures
-from hapticlog.study.registered.results import TITLES, UNITS, cell_models, model_order, registration
+from hapticlog.study.registered.results import TITLES, UNITS, Results, cell_models, model_order, registration
 
 
-def _fmt(x: float, spec: str = "+.2f") -> str:
+def _fmt(x: float | None, spec: str = "+.2f") -> str:
     return "n/a" if x is None or (isinstance(x, float) and np.isnan(x)) else format(x, spec)
 
 
-def rule2_md(results: dict) -> list[str]:
+def rule2_md(results: Results) -> list[str]:
     """Registration 2's analysis (docs/preregistration2.md): the positive control, failures, verdicts."""
     r2 = results["rule2"]
     models = cell_models(results)
@@ -98,7 +98,7 @@ def rule2_md(results: dict) -> list[str]:
 DEMO_MODELS = ("baseline", "oracle", "mean_demo", "random_encoder", "pca5", "demonstration")
 
 
-def demo_md(results: dict) -> str:
+def demo_md(results: Results) -> str:
     """`hapticlog demo`'s table: per split, the pre-trained model, the baseline, the controls and
     their failures, completed playbacks only (registration 2's reading), with how to read it."""
     r2 = results["rule2"]
@@ -137,7 +137,7 @@ def demo_md(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def tables_md(results: dict) -> str:
+def tables_md(results: Results) -> str:
     models = cell_models(results)
     s = results["summary"]
     R, planned = results["replicates"], results["cell"]["replicates"]
@@ -223,7 +223,7 @@ def tables_md(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_all(results: dict, out: Path, replicates_dir: Path) -> None:
+def write_all(results: Results, out: Path, replicates_dir: Path) -> None:
     import matplotlib  # inside the function for start-up time, as in hapticlog.study.registered.figures
 
     matplotlib.use("Agg")

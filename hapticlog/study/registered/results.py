@@ -8,11 +8,13 @@ from typing import Any
 
 from hapticlog.study.registered.cells import Cell
 
+Results = dict[str, Any]  # results.json's content (hapticlog.study.registered.runner.report_cell)
+
 UNITS = {"force_rmse": "N", "z_rmse": "mm", "xyz_rmse": "mm"}
 TITLES = {"force_rmse": "normal-force RMSE", "z_rmse": "z-motion RMSE", "xyz_rmse": "xyz-motion RMSE"}
 
 
-def cell_models(results: dict) -> list[str]:
+def cell_models(results: Results) -> list[str]:
     """The models of the results' cell, in the cell's order, that the summary holds."""
     fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in results["cell"].items()}
     cell = Cell(**fields)
@@ -25,5 +27,5 @@ def model_order(name: str) -> tuple[str, int]:
     return (stem, int(tail)) if stem and tail.isdigit() else (name, 0)
 
 
-def registration(results: dict) -> int:
+def registration(results: Results) -> int:
     return int(results["cell"].get("registration", 1))

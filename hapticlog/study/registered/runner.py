@@ -10,14 +10,20 @@ from __future__ import annotations
 import json
 import multiprocessing
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.errors import HapticlogError
 from hapticlog.study.config import split_sponges
 from hapticlog.study.registered.cells import Cell
+from hapticlog.study.registered.records import ReplicateRecord
+
+# what travels to wherever a replicate runs: the cell, the replicate number, its step-1 explorations
+ReplicateTask = tuple[Cell, int, dict[int, npt.NDArray[np.float32]]]
 
 # Unit costs per process on the 2-core machine this was written on, two replicates side by side and
 # nothing else running (seconds), from the stage times `run_replicate` reports (replicates/rNN.json
@@ -110,7 +116,7 @@ def _hms(seconds: float) -> str:
     return f"{h} h {rem // 60:02d} min" if h else f"{rem // 60} min {rem % 60:02d} s"
 
 
-def _replicate_task(task: tuple[Cell, int, dict[int, np.ndarray]]) -> dict:
+def _replicate_task(task: ReplicateTask) -> ReplicateRecord:
     """One replicate, in a worker process or a Ray task: a module-level function of a small item
     (the cell, the replicate number, its step-1 explorations); the driver saves what it returns."""
     import signal
@@ -124,7 +130,7 @@ def _replicate_task(task: tuple[Cell, int, dict[int, np.ndarray]]) -> dict:
     return run_replicate(cell, r, subsets, keep_profiles=(r == 0), say=lambda m: print(m, flush=True))
 
 
-def on_disk(cell: Cell, out: Path, replicates: int | None) -> tuple[dict, list[int], int]:
+def on_disk(cell: Cell, out: Path, replicates: int | None) -> tuple[dict[int, ReplicateRecord], list[int], int]:
     """What `out` holds of the cell: its finished replicates (checked), the replicate numbers still to
     run, and how many sim-pool explorations are still to record."""
     from hapticlog.dataset.files import HAPTICLOG_META
@@ -153,7 +159,7 @@ def run_cell(
     replicates: int | None = None,
     plan_only: bool = False,
     ray: str | None = None,
-) -> dict | None:
+) -> dict[str, Any] | None:
     """Run (or finish) the cell's replicates, then analyse and report. Returns results.json's
     content; with plan_only, prints the plan and its estimated time and returns None, making nothing.
     With `ray` (a cluster address), each replicate is a Ray task (hapticlog.scale.ray_map); the
@@ -192,7 +198,7 @@ def run_cell(
     return report_cell(cell, out, records, seconds=time.perf_counter() - t0)
 
 
-def measured_seconds(done: dict, workers: int, todo: int) -> list[float]:
+def measured_seconds(done: dict[int, ReplicateRecord], workers: int, todo: int) -> list[float]:
     """The finished replicates' own durations (replicates/rNN.json, checked by load_replicates), for
     the estimate: only those measured with as many replicates side by side as this run will have (a
     replicate alone runs faster than two together); records without the count (before it was kept)
@@ -201,7 +207,15 @@ def measured_seconds(done: dict, workers: int, todo: int) -> list[float]:
     return [rec["timing_s"]["total"] for rec in done.values() if rec["timing_s"].get("side_by_side", 2) == parallel]
 
 
-def _collect(results, out: Path, done: dict, todo: list[int], say, t0: float, parallel: int | None = 1) -> None:
+def _collect(
+    results: Iterable[ReplicateRecord],
+    out: Path,
+    done: dict[int, ReplicateRecord],
+    todo: list[int],
+    say: Callable[[str], None],
+    t0: float,
+    parallel: int | None = 1,
+) -> None:
     """Save each replicate as it arrives (the driver writes every file) and report progress.
     `parallel`: how many run at once (None: unknown, a Ray cluster's share; then the throughput so far)."""
     from hapticlog.study.registered.replicate import save_replicate
@@ -262,13 +276,13 @@ def _write_cell(cell: Cell, out: Path) -> None:
         path.write_text(json.dumps({k: v for k, v in cell.to_json().items() if k != "replicates"}, indent=1) + "\n")
 
 
-def report_cell(cell: Cell, out: Path, records: list[dict], seconds: float) -> dict:
+def report_cell(cell: Cell, out: Path, records: list[ReplicateRecord], seconds: float) -> dict[str, Any]:
     from hapticlog.study.registered import failure_rule, report
     from hapticlog.study.registered.statistics import analyse
 
     if not records:
         raise HapticlogError(f"{out} holds no finished replicate to analyse")
-    results = {"cell": cell.to_json(), **analyse(records, cell)}
+    results: dict[str, Any] = {"cell": cell.to_json(), **analyse(records, cell)}
     # registration 2's rule for every cell (its primary verdict; beside registration 1's for the others)
     results["rule2"] = failure_rule.analyse(records, cell)
     results["timing_s"] = {

@@ -8,23 +8,42 @@ d_r = mean over the split's test sponges of (E_B - E_A), positive when A is bett
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import Any, TypedDict
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.study.registered.cells import BOOTSTRAP_SEED, PRETRAINED, Cell
+from hapticlog.study.registered.records import ReplicateRecord
+
+F64 = npt.NDArray[np.float64]
+Values = dict[tuple[str, str, str], F64]  # (endpoint, split, model) -> (R, n_test)
+Failed = dict[tuple[str, str], npt.NDArray[np.bool_]]  # (split, model) -> (R, n_test)
+
+
+class Paired(TypedDict):
+    """A paired comparison over replicates (`paired`)."""
+
+    mean: float
+    ci: list[float]  # [low, high]
+    p: float
+    g: float  # Hedges' g
+    n: int
+
 
 ENDPOINTS = ("force_rmse", "z_rmse", "xyz_rmse")
 SESOI = {"force_rmse": 1.0, "z_rmse": 1.0, "xyz_rmse": 1.0}  # N, mm, mm
 N_BOOT = 10_000
 
 
-def case_table(records: list[dict]) -> tuple[dict, dict]:
+def case_table(records: list[ReplicateRecord]) -> tuple[Values, Failed]:
     """values[(endpoint, split, model)] -> (R, n_test) array, NaN where the case failed;
     failed[(split, model)] -> (R, n_test) bool. Records in replicate order, sponges sorted."""
     values: dict[tuple[str, str, str], list[list[float]]] = {}
     failed: dict[tuple[str, str], list[list[bool]]] = {}
     for rec in records:
-        per: dict[tuple[str, str], dict[str, dict]] = {}
+        per: dict[tuple[str, str], dict[str, Any]] = {}
         for c in rec["cases"]:
             per.setdefault((c["split"], c["model"]), {})[c["sponge"]] = c
         for (split, model), by_sponge in per.items():
@@ -39,7 +58,7 @@ def case_table(records: list[dict]) -> tuple[dict, dict]:
     )
 
 
-def impute(records: list[dict]) -> tuple[dict, dict]:
+def impute(records: list[ReplicateRecord]) -> tuple[Values, Failed]:
     """values[(endpoint, split, model)] -> (R, n_test) array with failures at the split's worst
     value (over all models and replicates); failed[(split, model)] -> (R, n_test) bool."""
     values, failed = case_table(records)
@@ -52,23 +71,24 @@ def impute(records: list[dict]) -> tuple[dict, dict]:
     }, failed
 
 
-def hedges_g(d: np.ndarray) -> float:
+def hedges_g(d: F64) -> float:
     R = len(d)
     if R < 3 or float(np.std(d, ddof=1)) == 0.0:
         return math.nan
     return float(np.mean(d) / np.std(d, ddof=1) * (1 - 3 / (4 * (R - 1) - 1)))
 
 
-def bootstrap_means(d: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def bootstrap_means(d: F64, rng: np.random.Generator) -> F64:
     """N_BOOT means of d resampled with replacement. Not scipy.stats.bootstrap, which computes the
     same percentile interval (tests/test_formulas_statistics.py checks it against scipy's) but draws
     its resamples in another order: the registered analyses fixed this resampler and its seed, and
     every committed results.json reproduces bit for bit from it (scripts/reanalyse_results.py)."""
     idx = rng.integers(0, len(d), size=(N_BOOT, len(d)))
-    return d[idx].mean(axis=1)
+    means: F64 = d[idx].mean(axis=1)
+    return means
 
 
-def paired(d: np.ndarray, alpha: float = 0.05) -> dict:
+def paired(d: F64, alpha: float = 0.05) -> Paired:
     """Mean paired difference, percentile bootstrap interval at level 1 - alpha, two-sided
     bootstrap p, Hedges' g."""
     rng = np.random.default_rng(BOOTSTRAP_SEED)
@@ -87,7 +107,8 @@ def holm(ps: list[float]) -> list[float]:
     for rank, i in enumerate(order):
         running = max(running, (m - rank) * ps[i])
         adj[i] = min(1.0, running)
-    return adj.tolist()
+    adjusted: list[float] = adj.tolist()
+    return adjusted
 
 
 def holm_alpha(ps: list[float], alpha: float = 0.05) -> list[float]:
@@ -96,19 +117,22 @@ def holm_alpha(ps: list[float], alpha: float = 0.05) -> list[float]:
     out = np.empty(len(ps))
     for rank, i in enumerate(order):
         out[i] = alpha / (len(ps) - rank)
-    return out.tolist()
+    levels: list[float] = out.tolist()
+    return levels
 
 
-def compare(values: dict, failed: dict, endpoint: str, a: str, b: str, splits) -> dict[str, dict]:
+def compare(
+    values: Values, failed: Failed, endpoint: str, a: str, b: str, splits: Sequence[str]
+) -> dict[str, dict[str, Any]]:
     """A against B in every split, Holm over the splits: mean difference (B - A), its interval at
     the Holm level of its test, p, adjusted p, Hedges' g, failure rates and their difference."""
-    rows = {}
+    rows: dict[str, dict[str, F64]] = {}
     for split in splits:
         d = values[(endpoint, split, b)].mean(1) - values[(endpoint, split, a)].mean(1)
         rows[split] = {"d": d}
     ps = [paired(rows[s]["d"])["p"] for s in splits]
     adj, levels = holm(ps), holm_alpha(ps)
-    out = {}
+    out: dict[str, dict[str, Any]] = {}
     for j, split in enumerate(splits):
         d = rows[split]["d"]
         res = paired(d, alpha=levels[j])
@@ -126,7 +150,7 @@ def compare(values: dict, failed: dict, endpoint: str, a: str, b: str, splits) -
     return out
 
 
-def verdict(cmp: dict[str, dict], endpoint: str) -> dict:
+def verdict(cmp: dict[str, dict[str, Any]], endpoint: str) -> dict[str, Any]:
     """The decision rule of section 7 for A (the method) against B, on one endpoint."""
     sig = [s for s, r in cmp.items() if r["p_holm"] < 0.05 and r["mean"] > 0]
     sig_ok = [s for s in sig if cmp[s]["failure_rate_a"] <= cmp[s]["failure_rate_b"]]
@@ -141,7 +165,7 @@ def verdict(cmp: dict[str, dict], endpoint: str) -> dict:
     return {"verdict": v, "significant_splits": sig_ok, "splits_below_sesoi": below, "splits_more_failures": more_fail}
 
 
-def m_trend(values: dict, cell: Cell, endpoint: str) -> dict:
+def m_trend(values: Values, cell: Cell, endpoint: str) -> dict[str, Any]:
     """H4: per replicate, the slope of E (mean over the 4 splits and their test sponges) against
     log10 M over the pretrained_M models; mean slope and bootstrap interval."""
     logm = np.log10(np.asarray(cell.m_values, dtype=float))
@@ -165,7 +189,7 @@ def m_trend(values: dict, cell: Cell, endpoint: str) -> dict:
     }
 
 
-def latent_h5(records: list[dict], a: str = f"{PRETRAINED}_1000", b: str = "baseline") -> dict:
+def latent_h5(records: list[ReplicateRecord], a: str = f"{PRETRAINED}_1000", b: str = "baseline") -> dict[str, Any]:
     """H5: probe R^2 of encoder A minus encoder B, per target (log k, log mu), over replicates."""
     out = {}
     for j, target in enumerate(("log_stiffness", "log_lateral_friction")):
@@ -177,10 +201,10 @@ def latent_h5(records: list[dict], a: str = f"{PRETRAINED}_1000", b: str = "base
     return out
 
 
-def summarise(values: dict, failed: dict, cell: Cell) -> dict:
+def summarise(values: Values, failed: Failed, cell: Cell) -> dict[str, Any]:
     """Per model, split and endpoint: mean over replicates of the per-replicate mean, its bootstrap
     interval, and the failure rate."""
-    out: dict = {}
+    out: dict[str, Any] = {}
     for (endpoint, split, model), v in values.items():
         per_rep = v.mean(1)
         rng = np.random.default_rng(BOOTSTRAP_SEED)
@@ -197,7 +221,7 @@ def summarise(values: dict, failed: dict, cell: Cell) -> dict:
     return out
 
 
-def analyse(records: list[dict], cell: Cell) -> dict:
+def analyse(records: list[ReplicateRecord], cell: Cell) -> dict[str, Any]:
     values, failed = impute(records)
     m_max = f"{PRETRAINED}_{cell.m_max}"
     comparisons = {}
@@ -208,7 +232,7 @@ def analyse(records: list[dict], cell: Cell) -> dict:
             values, failed, endpoint, "oracle", "mean_demo", cell.splits
         )
     # H3: Holm over the 4 splits x 2 controls
-    h3 = {}
+    h3: dict[str, dict[str, dict[str, Any]]] = {}
     for endpoint in ("force_rmse", "z_rmse"):
         keys = [(b, s) for b in ("random_encoder", "pca5") for s in cell.splits]
         ds = {(b, s): values[(endpoint, s, b)].mean(1) - values[(endpoint, s, m_max)].mean(1) for b, s in keys}
