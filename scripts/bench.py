@@ -230,8 +230,8 @@ def measure_replicate(run: Run, command: str) -> Row:
 
 def study_estimate(cell_name: str, workers: int) -> float:
     """The study's own estimate for a fresh run of one replicate (what `--plan` prints)."""
-    from hapticlog.study.cells import CELLS, PRIMARY
-    from hapticlog.study.runner import estimate_seconds
+    from hapticlog.study.registered.cells import CELLS, PRIMARY
+    from hapticlog.study.registered.runner import estimate_seconds
 
     cell = PRIMARY if cell_name == "primary" else CELLS[cell_name]
     return estimate_seconds(cell, 1, workers, cell.pool_size)["total"]

@@ -5,7 +5,7 @@ decoders per replicate, 20 replicates on 2 cores, as pre-registered).
     .venv/bin/python scripts/bench_step2.py [EPOCHS] [--kernel transposed] [--drift]
 
 Trains the replicate's step-2 models on random data of the study's shapes, stacked as the study
-stacks them (hapticlog.study.lab_models.generate_all: the 32 frozen-encoder decoders of the 4 splits in
+stacks them (hapticlog.study.registered.models.generate_all: the 32 frozen-encoder decoders of the 4 splits in
 one batched loop, the 8 joint baselines in another; 6 or 8 demonstrations each; one thread, as each
 study worker runs), and reports CPU seconds per replicate at 10 000 epochs. Beside it, torch's fused
 Adam step alone on the same number of parameters: a part that a faster forward and backward pass
@@ -56,7 +56,7 @@ def _drift(config) -> None:
     """Both kernels over the full step 2 of 4 frozen-encoder decoders: how far apart they end."""
     import torch
 
-    from hapticlog.study import lab_models
+    from hapticlog.study.registered import models as lab_models
     from lerobot_policy_haptic_lfd.modeling_haptic_lfd import _LinearMSE
 
     rng = np.random.default_rng(0)
@@ -93,8 +93,8 @@ def _drift(config) -> None:
 def measure(epochs: int = 200, say=print) -> dict:
     """CPU seconds of one primary replicate's step 2 (scaled from `epochs` to the cell's 10 000),
     per stack and in all, and of the fused Adam step alone; one thread, restored afterwards."""
-    from hapticlog.study import lab_models
-    from hapticlog.study.cells import PRIMARY
+    from hapticlog.study.registered import models as lab_models
+    from hapticlog.study.registered.cells import PRIMARY
     from hapticlog.train.core import torch_threads
 
     config = dataclasses.replace(lab_models.policy_config(PRIMARY), lfd_epochs=epochs)
@@ -146,8 +146,8 @@ def main() -> None:
     parser.add_argument("--drift", action="store_true", help="compare the kernels over 10 000 epochs")
     args = parser.parse_args()
     if args.drift:
-        from hapticlog.study import lab_models
-        from hapticlog.study.cells import PRIMARY
+        from hapticlog.study.registered import models as lab_models
+        from hapticlog.study.registered.cells import PRIMARY
         from hapticlog.train.core import torch_threads
 
         with torch_threads(1):
