@@ -25,20 +25,19 @@ from hapticlog.study.registered.records import ReplicateRecord
 # what travels to wherever a replicate runs: the cell, the replicate number, its step-1 explorations
 ReplicateTask = tuple[Cell, int, dict[int, npt.NDArray[np.float32]]]
 
-# Unit costs per process on the 2-core machine this was written on, two replicates side by side and
-# nothing else running (seconds), from the stage times `run_replicate` reports (replicates/rNN.json
-# "timing_s"): step 2 of equal_steps replicates 4-5 (483-535 s per template replicate; alone, one
-# process does it in 317 CPU-s: scripts/bench_step2.py) and of the linear cell (167-174 s). The lab
-# frames count every playback as played (the linear cell, which plays most); refused playbacks cost
-# nothing, so the primary cell runs below its estimate. They only scale the estimate of a fresh run:
-# a run with finished replicates estimates from their measured times instead (`estimate_seconds`).
-SECONDS_PER_LAB_FRAME = 2.5e-4
-SECONDS_PER_POOL_EPISODE = 0.07
-# "literal" (template VAE, one-layer motion decoder): step 1 as the template's; step 2 as the linear
-# cell's motion decoder, whose joint baselines also train the template encoder (not yet measured
-# side by side when written; the primary cell's own replicates replace it once one has finished).
-SECONDS_PER_STEP2_MODEL_EPOCH = {"template": 1.25e-3, "linear": 0.43e-3, "literal": 0.5e-3}
-SECONDS_PER_STEP1_SAMPLE_EPOCH = {"template": 1.5e-4, "linear": 0.6e-4, "literal": 1.5e-4}
+# Unit costs per process on a 2-core machine, two replicates side by side and nothing else running
+# (seconds), from the stage times `run_replicate` reports (replicates/rNN.json "timing_s").
+# "literal" (the primary cell) and the pool: a quiet 2-replicate run of the primary cell (2026-12-22,
+# docs/results.md section 6 note 2: pool 299 s, lab data 70 s, step 1 64 s, step 2 241-253 s, playback
+# 278-299 s); its lab frames count every playback as played, and refused playbacks cost nothing, so a
+# cell that refuses more runs below its estimate. "template" and "linear": step 2 of equal_steps
+# replicates 4-5 (483-535 s per template replicate) and of the linear cell (167-174 s), on an earlier
+# machine. Machines differ (that run's lab frames cost half), so these only scale the estimate of a
+# fresh run: a run with finished replicates estimates from their measured times (`estimate_seconds`).
+SECONDS_PER_LAB_FRAME = 4.9e-4
+SECONDS_PER_POOL_EPISODE = 0.12
+SECONDS_PER_STEP2_MODEL_EPOCH = {"template": 1.25e-3, "linear": 0.43e-3, "literal": 0.62e-3}
+SECONDS_PER_STEP1_SAMPLE_EPOCH = {"template": 1.5e-4, "linear": 0.6e-4, "literal": 2.2e-4}
 
 
 # What a cell's --out holds: its configuration, finished replicates, report and sim pool (data/pool).
