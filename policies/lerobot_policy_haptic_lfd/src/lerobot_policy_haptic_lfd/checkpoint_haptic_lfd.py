@@ -125,7 +125,7 @@ def read_config(path: str | Path) -> HapticLfdConfig:
             kind = "a finite number" if kind == "float" else f"of type {kind}"
             raise HapticLfdError(f"{where}: field {name} = {value!r} is not {kind}")
     try:
-        config = draccus.decode(HapticLfdConfig, raw)
+        config: HapticLfdConfig = draccus.decode(HapticLfdConfig, raw)
     except Exception as err:
         cause: BaseException | None = err  # draccus wraps __post_init__'s HapticLfdError: report that one
         while cause is not None and not isinstance(cause, HapticLfdError):
@@ -147,7 +147,7 @@ def read_config(path: str | Path) -> HapticLfdConfig:
 # ------------------------------------------------------------------------------------------------
 # model.safetensors
 # ------------------------------------------------------------------------------------------------
-def open_safetensors(path: Path) -> dict[str, Any]:
+def open_safetensors(path: Path) -> dict[str, torch.Tensor]:
     """All tensors of a safetensors file (never pickle), or one error for a missing/garbled file.
     Read into memory, not mmapped: a file truncated under a mapping would kill the process."""
     own_file(path)

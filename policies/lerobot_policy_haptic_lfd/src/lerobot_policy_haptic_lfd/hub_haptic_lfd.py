@@ -13,7 +13,15 @@ from __future__ import annotations
 
 from importlib.resources import files
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from huggingface_hub import ModelCard
+    from lerobot.configs.train import TrainPipelineConfig
+    from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+    from lerobot.policies.pretrained import PreTrainedPolicy
+
+    from .configuration_haptic_lfd import HapticLfdConfig
 
 PAPER = (
     'Aoyama et al., "Few-Shot Learning of Force-Based Motions From Demonstration Through '
@@ -24,14 +32,14 @@ TRAIN_CONFIG_FILE = "train_config.json"  # lerobot.configs.train.TRAIN_CONFIG_NA
 
 
 def train_config_for(
-    config,
+    config: HapticLfdConfig,
     *,
     steps: int,
     batch_size: int,
     seed: int,
     dataset_repo_id: str = "local/hapticlog",
     dataset_root: str | Path | None = None,
-):
+) -> TrainPipelineConfig:
     """The TrainPipelineConfig of a training hapticlog ran itself (lerobot-train writes its own)."""
     from lerobot.configs.default import DatasetConfig
     from lerobot.configs.train import TrainPipelineConfig
@@ -45,7 +53,7 @@ def train_config_for(
     )
 
 
-def _section(config, training: dict[str, Any] | None, metrics: dict[str, float] | None) -> str:
+def _section(config: HapticLfdConfig, training: dict[str, Any] | None, metrics: dict[str, float] | None) -> str:
     intro = (
         f"This policy implements {PAPER}: a haptic VAE encoder pre-trained on unsupervised "
         f"explorations of {config.exploration_frames} frames of {config.force_channels}-axis wrench "
@@ -63,7 +71,13 @@ def _section(config, training: dict[str, Any] | None, metrics: dict[str, float] 
     return "\n".join(lines) + "\n"
 
 
-def model_card(policy, cfg, dataset_meta=None, training: dict | None = None, metrics: dict | None = None):
+def model_card(
+    policy: PreTrainedPolicy,
+    cfg: TrainPipelineConfig,
+    dataset_meta: LeRobotDatasetMetadata | None = None,
+    training: dict[str, Any] | None = None,
+    metrics: dict[str, float] | None = None,
+) -> ModelCard:
     """LeRobot's model card (its template and context) with the haptic_lfd section, unvalidated."""
     from huggingface_hub import ModelCard, ModelCardData
     from lerobot.policies.pretrained import _build_card_context
@@ -81,12 +95,18 @@ def model_card(policy, cfg, dataset_meta=None, training: dict | None = None, met
     context["policy_repo_id"] = c.repo_id
     context["base_model"] = None
     template = files("lerobot.templates").joinpath("lerobot_modelcard_template.md").read_text(encoding="utf-8")
-    card = ModelCard.from_template(data, template_str=template, **context)
+    card: ModelCard = ModelCard.from_template(data, template_str=template, **context)
     card.text += _section(c, training, metrics)
     return card
 
 
-def write_hub_files(policy, folder: str | Path, cfg, training: dict | None = None, metrics: dict | None = None) -> None:
+def write_hub_files(
+    policy: PreTrainedPolicy,
+    folder: str | Path,
+    cfg: TrainPipelineConfig,
+    training: dict[str, Any] | None = None,
+    metrics: dict[str, float] | None = None,
+) -> None:
     """README.md and train_config.json into a saved checkpoint folder, as push_model_to_hub does."""
     folder = Path(folder)
     model_card(policy, cfg, training=training, metrics=metrics).save(str(folder / MODEL_CARD_FILE))

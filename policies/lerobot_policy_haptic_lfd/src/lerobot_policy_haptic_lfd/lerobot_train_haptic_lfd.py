@@ -18,14 +18,31 @@ dataset's. Step 1 and the no-pre-training baseline stay with `hapticlog train`.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
+import numpy.typing as npt
 import pyarrow.parquet as pq
 import torch
+from torch import nn
 
 from .configuration_haptic_lfd import ACTION_KEY, FORCE_KEY, HapticLfdError
 from .processor_haptic_lfd import encoder_stats
+
+if TYPE_CHECKING:
+    from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+
+    from .configuration_haptic_lfd import HapticLfdConfig
+
+
+class HapticPolicyLike(Protocol):
+    """What this module uses of a HapticLfdPolicy (modeling_haptic_lfd imports this module, so its
+    class is not imported back)."""
+
+    config: HapticLfdConfig
+    encoder: nn.Module
+    haptic_decoder: nn.Module
+
 
 # the dataset kind in the sponge label's info (hapticlog.dataset.labels): written by hapticlog's
 # writer (under label.sponge; observation.sponge in datasets written before, and appends to them)
@@ -52,12 +69,12 @@ _ENCODER_FIELDS = (
 )
 
 
-def _encoder(policy_class: Any, path: str):
+def _encoder(policy_class: Any, path: str) -> HapticPolicyLike:
     """The pre-trained encoder at `path`, loaded as `policy_class` (HapticLfdPolicy, whose __init__
     calls prepare_for_lerobot_train) and verified with its processors as load_checkpoint verifies
     a checkpoint: never runs code from the folder. Loaded once per lerobot-train (make_policy);
     its wrench statistics stay cached for the pre-processor's factory (encoder_stats)."""
-    policy = policy_class.from_pretrained(path)
+    policy: HapticPolicyLike = policy_class.from_pretrained(path)
     encoder_stats(path)  # its processor files verified, and its stage: a pre-trained encoder
     return policy
 
@@ -71,12 +88,18 @@ class EpisodeWindows:
     action_delta_indices 400..2399 from a start frame at least 2400 frames before its episode's end
     (tests/test_lerobot_cli.py compares the two)."""
 
-    def __init__(self, force: np.ndarray, action: np.ndarray, episode: np.ndarray, config) -> None:
+    def __init__(
+        self,
+        force: npt.NDArray[np.float32],
+        action: npt.NDArray[np.float32],
+        episode: npt.NDArray[np.int64],
+        config: HapticLfdConfig,
+    ) -> None:
         self.force, self.action, self.episode = force, action, episode  # indexed by absolute frame index
         self.exploration_frames, self.motion_frames = config.exploration_frames, config.motion_frames
 
     @classmethod
-    def read(cls, ds_meta, config) -> EpisodeWindows:
+    def read(cls, ds_meta: LeRobotDatasetMetadata, config: HapticLfdConfig) -> EpisodeWindows:
         """The wrench, action and episode of each frame of the dataset at ds_meta.root, from its data
         files (only those three columns and `index`)."""
         n = int(ds_meta.total_frames)
@@ -113,7 +136,7 @@ class EpisodeWindows:
         return out
 
 
-def prepare_for_lerobot_train(policy, ds_meta) -> None:
+def prepare_for_lerobot_train(policy: HapticPolicyLike, ds_meta: LeRobotDatasetMetadata) -> None:
     """Refuse what lerobot-train cannot train, then copy in and freeze the pre-trained encoder."""
     c = policy.config
     if not c.pretrained_encoder:

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from collections import deque
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, cast
 
 import torch
 import torch.nn.functional as F
@@ -36,7 +36,13 @@ from .checkpoint_haptic_lfd import check_checkpoint_type, check_weights, read_co
 from .configuration_haptic_lfd import ACTION_KEY, FORCE_KEY, POSTERIOR_KEY, HapticLfdConfig, HapticLfdError
 from .hub_haptic_lfd import model_card
 from .lerobot_train_haptic_lfd import prepare_for_lerobot_train
-from .processor_haptic_lfd import load_processors
+from .processor_haptic_lfd import PostPipeline, PrePipeline, load_processors
+
+if TYPE_CHECKING:
+    from huggingface_hub import ModelCard
+    from lerobot.configs import PreTrainedConfig
+    from lerobot.configs.train import TrainPipelineConfig
+    from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
 
 __all__ = [
     "HapticLfdPolicy",
@@ -87,14 +93,14 @@ class _LinearMSE(torch.autograd.Function):
         return torch.linalg.vector_norm(diff, dim=-1).square_().div_(diff.shape[-1]), diff
 
     @staticmethod
-    def setup_context(ctx, inputs, output) -> None:
+    def setup_context(ctx: Any, inputs: tuple[Tensor, ...], output: tuple[Tensor, Tensor]) -> None:
         z, weight, _, _ = inputs
         ctx.mark_non_differentiable(output[1])
         ctx.set_materialize_grads(False)  # no (B, 6000) zero gradient for the unused `diff` output
         ctx.save_for_backward(z, weight, output[1])
 
     @staticmethod
-    def backward(ctx, grad_loss: Tensor, _grad_diff: Tensor):
+    def backward(ctx: Any, grad_loss: Tensor, _grad_diff: Tensor | None) -> tuple[Tensor | None, Tensor, Tensor, None]:
         z, weight, diff = ctx.saved_tensors
         # dloss/dpred, (..., B, D), computed in the saved difference's memory: one backward per
         # forward, as in training; a second (retain_graph) backward is refused by autograd's
@@ -104,12 +110,14 @@ class _LinearMSE(torch.autograd.Function):
         return dz, torch.matmul(g.mT, z), g.sum(-2), None
 
     @staticmethod
-    def vmap(info, in_dims, z, weight, bias, target):
+    def vmap(
+        info: Any, in_dims: tuple[int | None, ...], z: Tensor, weight: Tensor, bias: Tensor, target: Tensor
+    ) -> tuple[tuple[Tensor, Tensor], tuple[int, int]]:
         def front(t: Tensor, dim: int | None) -> Tensor:
             return t.expand(info.batch_size, *t.shape) if dim is None else t.movedim(dim, 0)
 
         args = [front(t, d) for t, d in zip((z, weight, bias, target), in_dims, strict=True)]
-        return _LinearMSE.apply(*args), (0, 0)
+        return _LinearMSE.apply(*args), (0, 0)  # type: ignore[no-untyped-call, unused-ignore]  # torch's Function.apply is unannotated
 
 
 class _SigmoidMLPMSE(torch.autograd.Function):
@@ -121,7 +129,9 @@ class _SigmoidMLPMSE(torch.autograd.Function):
     tests/test_template_architecture.py checks these gradients against autograd's."""
 
     @staticmethod
-    def forward(z, w1, b1, w2, b2, target, keep):
+    def forward(
+        z: Tensor, w1: Tensor, b1: Tensor, w2: Tensor, b2: Tensor, target: Tensor, keep: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         if z.ndim == 2:
             a = torch.addmm(b1, z, w1.T)
             h = a.clamp_min(0.0).mul_(keep)
@@ -138,7 +148,7 @@ class _SigmoidMLPMSE(torch.autograd.Function):
         return loss, g, h, dmask
 
     @staticmethod
-    def setup_context(ctx, inputs, output):
+    def setup_context(ctx: Any, inputs: tuple[Tensor, ...], output: tuple[Tensor, Tensor, Tensor, Tensor]) -> None:
         z, w1, _, w2, _, _, _ = inputs
         _, g, h, dmask = output
         ctx.mark_non_differentiable(g, h, dmask)
@@ -146,7 +156,9 @@ class _SigmoidMLPMSE(torch.autograd.Function):
         ctx.save_for_backward(z, w1, w2, g, h, dmask)
 
     @staticmethod
-    def backward(ctx, grad_loss, *_unused):
+    def backward(
+        ctx: Any, grad_loss: Tensor, *_unused: Tensor | None
+    ) -> tuple[Tensor | None, Tensor, Tensor, Tensor, Tensor, None, None]:
         z, w1, w2, g, h, dmask = ctx.saved_tensors
         g = g.mul((grad_loss * (2.0 / g.shape[-1])).unsqueeze(-1))
         dh = torch.matmul(g, w2).mul_(dmask)
@@ -154,11 +166,13 @@ class _SigmoidMLPMSE(torch.autograd.Function):
         return dz, torch.matmul(dh.mT, z), dh.sum(-2), torch.matmul(g.mT, h), g.sum(-2), None, None
 
     @staticmethod
-    def vmap(info, in_dims, *args):
+    def vmap(
+        info: Any, in_dims: tuple[int | None, ...], *args: Tensor
+    ) -> tuple[tuple[Tensor, Tensor, Tensor, Tensor], tuple[int, int, int, int]]:
         def front(t: Tensor, dim: int | None) -> Tensor:
             return t.expand(info.batch_size, *t.shape) if dim is None else t.movedim(dim, 0)
 
-        return _SigmoidMLPMSE.apply(*(front(t, d) for t, d in zip(args, in_dims, strict=True))), (0, 0, 0, 0)
+        return _SigmoidMLPMSE.apply(*(front(t, d) for t, d in zip(args, in_dims, strict=True))), (0, 0, 0, 0)  # type: ignore[no-untyped-call, unused-ignore]  # as above
 
 
 class _HiddenLayerDecoder(nn.Module):
@@ -170,11 +184,11 @@ class _HiddenLayerDecoder(nn.Module):
         self.out = nn.Linear(hidden, out)
 
 
-class HapticLfdPolicy(PreTrainedPolicy):
+class HapticLfdPolicy(PreTrainedPolicy):  # type: ignore[misc, unused-ignore]  # LeRobot ships no type information
     config_class = HapticLfdConfig
     name = "haptic_lfd"
 
-    def __init__(self, config: HapticLfdConfig, **kwargs):
+    def __init__(self, config: HapticLfdConfig, **kwargs: Any) -> None:
         super().__init__(config)
         config.validate_features()
         self.config: HapticLfdConfig = config
@@ -200,7 +214,14 @@ class HapticLfdPolicy(PreTrainedPolicy):
 
     # ---- LeRobot API -------------------------------------------------------------------------
     @classmethod
-    def from_pretrained(cls, pretrained_name_or_path, *, config=None, strict: bool = True, **kwargs):
+    def from_pretrained(
+        cls,
+        pretrained_name_or_path: str | Path,
+        *,
+        config: PreTrainedConfig | None = None,
+        strict: bool = True,
+        **kwargs: Any,
+    ) -> HapticLfdPolicy:
         """As PreTrainedPolicy.from_pretrained for a local checkpoint folder, after checking it
         (checkpoint_haptic_lfd): config.json fully valid, model.safetensors holding exactly the
         parameters that config implies, all finite. Weights are loaded strictly."""
@@ -212,15 +233,24 @@ class HapticLfdPolicy(PreTrainedPolicy):
         with torch.device("meta"):  # parameter shapes without allocating them
             want = {k: (tuple(v.shape), "F32") for k, v in cls(config).state_dict().items()}
         check_weights(pretrained_name_or_path, want)
-        return super().from_pretrained(pretrained_name_or_path, config=config, strict=strict, **kwargs)
+        policy = super().from_pretrained(pretrained_name_or_path, config=config, strict=strict, **kwargs)
+        return cast(HapticLfdPolicy, policy)  # LeRobot's base is untyped: its from_pretrained returns cls(...)
 
-    def generate_model_card(self, dataset_repo_id, model_type, license, tags, cfg=None, dataset_meta=None):
+    def generate_model_card(
+        self,
+        dataset_repo_id: str,
+        model_type: str,
+        license: str | None,
+        tags: list[str] | None,
+        cfg: TrainPipelineConfig | None = None,
+        dataset_meta: LeRobotDatasetMetadata | None = None,
+    ) -> ModelCard:
         """LeRobot's card with the paper and training section (hub_haptic_lfd), validated as LeRobot's is."""
         card = model_card(self, cfg, dataset_meta)
         card.validate()
         return card
 
-    def get_optim_params(self) -> list:
+    def get_optim_params(self) -> list[nn.Parameter]:
         return [p for p in self.parameters() if p.requires_grad]  # not a frozen pre-trained encoder
 
     def reset(self) -> None:
@@ -247,7 +277,7 @@ class HapticLfdPolicy(PreTrainedPolicy):
         return loss, {k: v.detach() for k, v in terms.items()}
 
     @torch.no_grad()
-    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs: Tensor | None) -> Tensor:
         """Scaled motion (B, motion_frames, 3) for a pre-processed exploration batch. Never applies
         dropout, whatever the module's train/eval mode."""
         if not torch.isfinite(batch[FORCE_KEY]).all():
@@ -257,7 +287,7 @@ class HapticLfdPolicy(PreTrainedPolicy):
         return self.decode_motion(z, dropout=False)
 
     @torch.no_grad()
-    def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+    def select_action(self, batch: dict[str, Tensor], **kwargs: Tensor | None) -> Tensor:
         """One step (B, 3) of the motion generated from the exploration given at the first call
         after reset(); the motion is played open loop, so later observations are ignored."""
         if len(self._action_queue) == 0:
@@ -351,15 +381,16 @@ class HapticLfdPolicy(PreTrainedPolicy):
                 torch.ones(z.shape[0], self.config.hidden_dim, dtype=z.dtype, device=z.device) if keep is None else keep
             )
             h, o = dec.hidden, dec.out
-            return _SigmoidMLPMSE.apply(z, h.weight, h.bias, o.weight, o.bias, target, keep)[0]
+            loss = _SigmoidMLPMSE.apply(z, h.weight, h.bias, o.weight, o.bias, target, keep)  # type: ignore[no-untyped-call, unused-ignore]  # unannotated in torch
+            return cast(Tensor, loss[0])
         if isinstance(dec, nn.Linear) and self.config.motion_output_activation == "identity":
             z = self._dropout(z, self.config.motion_decoder_dropout, u)
-            return _LinearMSE.apply(z, dec.weight, dec.bias, target)[0]
+            return cast(Tensor, _LinearMSE.apply(z, dec.weight, dec.bias, target)[0])  # type: ignore[no-untyped-call, unused-ignore]  # unannotated in torch
         pred = self.decode_motion(z, noise=noise).reshape(target.shape)
         return (pred - target).pow(2).mean(-1)
 
 
-def load_checkpoint(path: str | Path):
+def load_checkpoint(path: str | Path) -> tuple[HapticLfdPolicy, PrePipeline, PostPipeline]:
     """(policy, preprocessor, postprocessor) of a verified haptic_lfd checkpoint folder
     (checkpoint_haptic_lfd: nothing in it is executed)."""
     config = read_config(path)

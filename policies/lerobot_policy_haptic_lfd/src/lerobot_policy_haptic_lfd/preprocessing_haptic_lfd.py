@@ -8,12 +8,26 @@ from __future__ import annotations
 
 import functools
 import warnings
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
+import numpy.typing as npt
 import torch
 
 from .configuration_haptic_lfd import ACTION_KEY, FORCE_KEY, HapticLfdConfig, HapticLfdError
+
+
+class WrenchSpec(Protocol):
+    """The fields the wrench check and filter read: a HapticLfdConfig's, or the filter step's own."""
+
+    exploration_frames: int
+    force_channels: int
+    filter_enabled: bool
+    filter_sample_rate: float
+    filter_passband_hz: float
+    filter_stopband_hz: float
+    filter_gpass_db: float
+    filter_gstop_db: float
 
 
 # ------------------------------------------------------------------------------------------------
@@ -22,7 +36,7 @@ from .configuration_haptic_lfd import ACTION_KEY, FORCE_KEY, HapticLfdConfig, Ha
 @functools.lru_cache(maxsize=16)
 def design_butterworth(
     sample_rate: float, passband_hz: float, stopband_hz: float, gpass_db: float, gstop_db: float
-) -> tuple[np.ndarray, str, int]:
+) -> tuple[npt.NDArray[np.float64], str, int]:
     """Second-order sections of the minimum-order Butterworth filter meeting the spec.
 
     scipy's buttord infers the type from the band edges: passband below stopband is a low-pass,
@@ -48,10 +62,11 @@ def design_butterworth(
     return sos, btype, int(order)
 
 
-def filter_wrench(force: np.ndarray, config: HapticLfdConfig) -> np.ndarray:
+def filter_wrench(force: npt.ArrayLike, config: WrenchSpec) -> npt.NDArray[Any]:
     """Zero-phase Butterworth filtering of (..., T, C) wrench along time (axis -2).
 
-    `config` is anything with the filter_* fields (a HapticLfdConfig or the filter step)."""
+    `config` is anything with the filter_* fields (a HapticLfdConfig or the filter step); float64
+    when filtered, the input's dtype when the filter is off."""
     if not config.filter_enabled:
         return np.asarray(force)
     from scipy import signal
@@ -74,7 +89,7 @@ def filter_wrench(force: np.ndarray, config: HapticLfdConfig) -> np.ndarray:
 MIN_STAT_SPAN = 1e-6
 
 
-def _minmax(a: np.ndarray, what: str, names: tuple[str, ...]) -> dict[str, torch.Tensor]:
+def _minmax(a: npt.NDArray[Any], what: str, names: tuple[str, ...]) -> dict[str, torch.Tensor]:
     lo, hi = a.min(axis=(0, 1)), a.max(axis=(0, 1))
     flat = np.flatnonzero(hi - lo <= MIN_STAT_SPAN)
     if len(flat):
@@ -88,7 +103,7 @@ def _minmax(a: np.ndarray, what: str, names: tuple[str, ...]) -> dict[str, torch
 
 
 def compute_stats(
-    config: HapticLfdConfig, forces: np.ndarray | None = None, motion: np.ndarray | None = None
+    config: HapticLfdConfig, forces: npt.ArrayLike | None = None, motion: npt.ArrayLike | None = None
 ) -> dict[str, dict[str, torch.Tensor]]:
     """Per-channel min/max in LeRobot's dataset_stats layout: forces after filtering (E, 400, 6),
     motion as given (E, 2000, 3)."""
@@ -117,10 +132,10 @@ def _check_batch(
     channels: int,
     what: str,
     layout: str,
-    bounds: np.ndarray,
+    bounds: npt.NDArray[np.float64],
     names: tuple[str, ...],
     units: tuple[str, ...],
-) -> np.ndarray:
+) -> npt.NDArray[Any]:
     """(E, T, C) or (T, C) -> (E, T, C) array with the expected (T, C), non-empty, finite and
     within the per-channel plausibility `bounds`."""
     a = x.detach().cpu().numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
@@ -142,7 +157,7 @@ def _check_batch(
     return a
 
 
-def check_exploration(forces: Any, config: HapticLfdConfig, what: str = "exploration wrench") -> np.ndarray:
+def check_exploration(forces: Any, config: WrenchSpec, what: str = "exploration wrench") -> npt.NDArray[Any]:
     """(E, T, C) or (T, C) exploration wrench -> (E, T, C) float array, or one clear error."""
     frames, c = config.exploration_frames, config.force_channels
     names = tuple(_WRENCH_NAMES[i] if i < 6 else f"channel {i}" for i in range(c))
@@ -151,7 +166,7 @@ def check_exploration(forces: Any, config: HapticLfdConfig, what: str = "explora
     return _check_batch(forces, frames, c, what, f"{frames} frames of fx,fy,fz,tx,ty,tz", bounds, names, units)
 
 
-def check_motion(motion: Any, config: HapticLfdConfig, what: str = "wiping motion") -> np.ndarray:
+def check_motion(motion: Any, config: HapticLfdConfig, what: str = "wiping motion") -> npt.NDArray[Any]:
     c = config.motion_channels
     names = tuple("xyz"[i] if i < 3 else f"channel {i}" for i in range(c))
     return _check_batch(

@@ -49,7 +49,7 @@ from .preprocessing_haptic_lfd import MIN_STAT_SPAN, check_exploration, filter_w
 # ------------------------------------------------------------------------------------------------
 @ProcessorStepRegistry.register(name="haptic_lfd_exploration_filter")
 @dataclass
-class HapticExplorationFilterStep(ProcessorStep):
+class HapticExplorationFilterStep(ProcessorStep):  # type: ignore[misc, unused-ignore]  # LeRobot ships no type information
     """Validate `observation.force` (B, 400, 6) or (400, 6), add the batch dim, low-pass it."""
 
     exploration_frames: int = 400
@@ -123,7 +123,9 @@ class _MinMaxState:
             "eps": self.eps,
         }
 
-    def transform_features(self, features):
+    def transform_features(
+        self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]
+    ) -> dict[PipelineFeatureType, dict[str, PolicyFeature]]:
         return features
 
     def _init_stats(self, stats: dict[str, dict[str, Any]] | None) -> None:
@@ -150,7 +152,9 @@ class _MinMaxState:
                 raise HapticLfdError(f"haptic_lfd normalisation state lacks {key!r}")
             setattr(self, key, state[key].to(torch.float32).clone())
 
-    def _range(self, lo: torch.Tensor, hi: torch.Tensor, what: str, x: torch.Tensor):
+    def _range(
+        self, lo: torch.Tensor, hi: torch.Tensor, what: str, x: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         if torch.isnan(lo).any() or torch.isnan(hi).any():
             raise HapticLfdError(
                 f"the processor has no {what} min/max statistics: build it with dataset_stats "
@@ -160,18 +164,18 @@ class _MinMaxState:
         span = torch.clamp(hi - lo, min=self.eps)
         return lo, span
 
-    def _scale(self, x, lo, hi, what):
+    def _scale(self, x: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor, what: str) -> torch.Tensor:
         lo, span = self._range(lo, hi, what, x)
         return self.low + (self.high - self.low) * (x - lo) / span
 
-    def _unscale(self, x, lo, hi, what):
+    def _unscale(self, x: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor, what: str) -> torch.Tensor:
         lo, span = self._range(lo, hi, what, x)
         return lo + (x - self.low) / (self.high - self.low) * span
 
 
 @ProcessorStepRegistry.register(name="haptic_lfd_minmax")
 @dataclass
-class HapticMinMaxScaleStep(_MinMaxState, ProcessorStep):
+class HapticMinMaxScaleStep(_MinMaxState, ProcessorStep):  # type: ignore[misc, unused-ignore]  # LeRobot ships no type information
     """Scale `observation.force` and, if present, `action` per channel to [low, high]."""
 
     def __call__(self, transition: EnvTransition) -> EnvTransition:
@@ -189,7 +193,7 @@ class HapticMinMaxScaleStep(_MinMaxState, ProcessorStep):
 
 @ProcessorStepRegistry.register(name="haptic_lfd_motion_unscale")
 @dataclass
-class HapticMotionUnscaleStep(_MinMaxState, ProcessorStep):
+class HapticMotionUnscaleStep(_MinMaxState, ProcessorStep):  # type: ignore[misc, unused-ignore]  # LeRobot ships no type information
     """Map a generated motion (..., 3) from [low, high] back to metres."""
 
     def __call__(self, transition: EnvTransition) -> EnvTransition:
@@ -211,6 +215,10 @@ class HapticMotionUnscaleStep(_MinMaxState, ProcessorStep):
 # (policy_preprocessor_step_1_haptic_lfd_minmax.safetensors) in every checkpoint, old or new.
 RENAME_STEP = "rename_observations_processor"
 
+# The two pipelines the factory makes: raw batch -> policy batch, generated motion -> metres.
+type PrePipeline = PolicyProcessorPipeline[dict[str, Any], dict[str, Any]]
+type PostPipeline = PolicyProcessorPipeline[PolicyAction, PolicyAction]
+
 
 class _MinMaxArgs(TypedDict):
     """The configuration the two min-max steps are made with (the fields of _MinMaxState but eps)."""
@@ -225,10 +233,7 @@ class _MinMaxArgs(TypedDict):
 def make_haptic_lfd_pre_post_processors(
     config: HapticLfdConfig,
     dataset_stats: dict[str, dict[str, torch.Tensor]] | None = None,
-) -> tuple[
-    PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
-    PolicyProcessorPipeline[PolicyAction, PolicyAction],
-]:
+) -> tuple[PrePipeline, PostPipeline]:
     """Pipelines for `haptic_lfd`. `dataset_stats` holds per-channel "min"/"max" for
     `observation.force` (of the filtered wrench) and `action` (see compute_stats). Given with a
     config naming a `pretrained_encoder` (lerobot-train's step 2), the wrench statistics are the
@@ -301,7 +306,7 @@ def _check_steps_allowed(raw: Any, file: Path) -> None:
             )
 
 
-def _check_stats(state: dict[str, Any], file: Path, config: HapticLfdConfig) -> None:
+def _check_stats(state: dict[str, torch.Tensor], file: Path, config: HapticLfdConfig) -> None:
     if set(state) != set(_STAT_KEYS):
         raise HapticLfdError(f"{file} must hold exactly {', '.join(_STAT_KEYS)}, has {', '.join(sorted(state))}")
     for key in _STAT_KEYS:
@@ -322,11 +327,11 @@ def _check_stats(state: dict[str, Any], file: Path, config: HapticLfdConfig) -> 
             )
 
 
-def load_processors(path: str | Path, config: HapticLfdConfig):
+def load_processors(path: str | Path, config: HapticLfdConfig) -> tuple[PrePipeline, PostPipeline]:
     """(preprocessor, postprocessor) of checkpoint `path` for its verified `config`."""
     path = Path(path)
     pipelines = make_haptic_lfd_pre_post_processors(config)
-    states = []
+    states: list[dict[str, dict[str, torch.Tensor]]] = []
     for pipeline, name in zip(pipelines, PROCESSOR_FILES, strict=True):
         file = path / name
         raw = read_json(file)
@@ -339,7 +344,7 @@ def load_processors(path: str | Path, config: HapticLfdConfig):
             diff = None
         if diff:
             raise HapticLfdError(f"checkpoint {path}: {diff}")
-        state = {}
+        state: dict[str, dict[str, torch.Tensor]] = {}
         for step in want["steps"]:
             if "state_file" in step:  # a plain file name: want came from our own factory
                 tensors = open_safetensors(path / step["state_file"])
@@ -355,7 +360,7 @@ def load_processors(path: str | Path, config: HapticLfdConfig):
 
 
 @functools.lru_cache(maxsize=4)
-def _encoder_preprocessor(path: str) -> PolicyProcessorPipeline:
+def _encoder_preprocessor(path: str) -> PrePipeline:
     config = read_config(path)
     pre, _ = load_processors(path, config)  # verified: never runs code from the folder
     if config.stage not in ("pretrain", "lfd"):
@@ -366,7 +371,7 @@ def _encoder_preprocessor(path: str) -> PolicyProcessorPipeline:
     return pre
 
 
-def encoder_stats(path: str) -> dict:
+def encoder_stats(path: str) -> dict[str, torch.Tensor]:
     """The wrench min/max the pre-trained encoder at `path` was trained with, from its verified
     processor files (lerobot-train's step 2 scales the wrench with them)."""
     pre = _encoder_preprocessor(str(Path(path)))
