@@ -10,6 +10,7 @@ more folder level would lengthen every import and explain nothing.
 """
 
 import logging as _logging
+from typing import Any
 
 # torchcodec cannot load without FFmpeg; LeRobot then logs a long traceback when its dataset
 # modules are imported and falls back to PyAV. hapticlog decodes no video: keep it quiet.
@@ -19,7 +20,7 @@ _logging.getLogger("lerobot.utils.import_utils").setLevel(_logging.ERROR)
 _LAZY = {"generate_motion": "hapticlog.train.inference"}
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:  # the lazily imported attribute, whatever it is
     # Lazy so `import hapticlog` stays light (no torch / lerobot until a model is used).
     if name in _LAZY:
         import importlib

@@ -9,8 +9,11 @@ end-effector position and the commanded one, and the phase of each frame. Explor
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable, Mapping
+from typing import Any, SupportsFloat
 
 import numpy as np
+import numpy.typing as npt
 
 FPS = 100
 PRESS_FRAMES = 200
@@ -39,10 +42,10 @@ FEATURES = {
 class Episode:
     # (T, 6) N and N·m: the wrench by the environment on the sponge in world-aligned axes (+z the
     # table normal, up), the torque about the F/T sensor's origin on the flange face (docs/simulation.md)
-    force: np.ndarray
-    state: np.ndarray  # (T, 3) measured end-effector position, m, world frame
-    action: np.ndarray  # (T, 3) commanded end-effector position, m, world frame
-    phase: np.ndarray  # (T,) int index into PHASES
+    force: npt.NDArray[np.floating[Any]]  # float32 after __post_init__, as are the next two
+    state: npt.NDArray[np.floating[Any]]  # (T, 3) measured end-effector position, m, world frame
+    action: npt.NDArray[np.floating[Any]]  # (T, 3) commanded end-effector position, m, world frame
+    phase: npt.NDArray[np.integer[Any]]  # (T,) int index into PHASES (int64 after __post_init__)
 
     def __post_init__(self) -> None:
         self.force = np.ascontiguousarray(self.force, dtype=np.float32)
@@ -83,21 +86,21 @@ class Episode:
         )
 
 
-def exploration_phases() -> np.ndarray:
+def exploration_phases() -> npt.NDArray[np.int64]:
     return np.repeat([PHASES.index("press"), PHASES.index("lateral")], [PRESS_FRAMES, LATERAL_FRAMES])
 
 
-def protocol_phases(frame_index: np.ndarray) -> np.ndarray:
+def protocol_phases(frame_index: npt.ArrayLike) -> npt.NDArray[np.int64]:
     """The phase index of each frame number in hapticlog's protocol: press, lateral, then wipe."""
     return np.searchsorted(np.array([PRESS_FRAMES, EXPLORATION_FRAMES]), frame_index, side="right").astype(np.int64)
 
 
-def xyz(values) -> np.ndarray:
+def xyz(values: Mapping[str, Any]) -> npt.NDArray[np.float64]:
     """The (3,) position of a robot observation or action dict {"x", "y", "z", ...}, in metres."""
     return np.array([values["x"], values["y"], values["z"]], dtype=float)
 
 
-def xyz_action(position) -> dict[str, float]:
+def xyz_action(position: Iterable[SupportsFloat]) -> dict[str, float]:
     """A position (3-sequence, metres) as a robot action {"x", "y", "z"} of Python floats."""
     x, y, z = (float(v) for v in position)
     return {"x": x, "y": y, "z": z}

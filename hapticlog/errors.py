@@ -1,5 +1,13 @@
 """The one exception type hapticlog raises for bad user input; the CLI prints its message alone."""
 
+from __future__ import annotations
+
+from collections.abc import Callable
+from types import TracebackType
+from typing import Any
+
+ExceptHook = Callable[[type[BaseException], BaseException, TracebackType | None], Any]  # sys.excepthook
+
 
 class HapticlogError(Exception):
     """A problem with the user's input (a dataset, a file, an argument), stated in one sentence."""
@@ -16,8 +24,8 @@ def _is_refusal(exc: BaseException) -> bool:
     return refusal is not None and isinstance(exc, refusal)
 
 
-def _one_line_hook(original):
-    def excepthook(kind, exc, tb):
+def _one_line_hook(original: ExceptHook) -> ExceptHook:
+    def excepthook(kind: type[BaseException], exc: BaseException, tb: TracebackType | None) -> Any:
         if not _is_refusal(exc):
             return original(kind, exc, tb)
         import logging
@@ -32,7 +40,7 @@ def _one_line_hook(original):
         # finally blocks (dataset.finalize, robot.disconnect) have already run when it is called.
         os._exit(2)
 
-    excepthook._hapticlog = True
+    excepthook._hapticlog = True  # type: ignore[attr-defined]  # a mark on the function, read by getattr
     return excepthook
 
 

@@ -13,6 +13,7 @@ an error where the patch is installed (`require`).
 from __future__ import annotations
 
 import warnings
+from types import ModuleType
 
 from hapticlog.errors import HapticlogError
 
@@ -53,7 +54,7 @@ def check_lerobot_version(installed: str | None = None) -> str | None:
     return problem
 
 
-def require(module, name: str) -> None:
+def require(module: ModuleType, name: str) -> None:
     """The LeRobot name a patch wraps exists, or one error naming it and the release it was written for."""
     if not callable(getattr(module, name, None)):
         raise HapticlogError(

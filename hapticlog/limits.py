@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterable
+from typing import Any, SupportsFloat
 
 from hapticlog.errors import HapticlogError
 
@@ -31,7 +33,7 @@ ABOVE_TABLE = 0.30  # m the default box reaches above it
 TABLE_HEIGHT_TOLERANCE = 1e-6  # m; a --table-height must be the robot's own, not roughly
 
 
-def _xyz_floats(v) -> tuple[float, float, float]:
+def _xyz_floats(v: Iterable[SupportsFloat]) -> tuple[float, float, float]:
     x, y, z = (float(c) for c in v)
     return x, y, z
 
@@ -81,7 +83,7 @@ class SafetyLimits:
             raise SafetyError(f"table height must be finite, got {self.table_height}")
 
     @classmethod
-    def default(cls, name: str):
+    def default(cls, name: str) -> Any:  # the field's default: a float, int or None
         """The default of one field (the CLI's option defaults come from here)."""
         return next(f.default for f in dataclasses.fields(cls) if f.name == name)
 
@@ -126,7 +128,7 @@ class SafetyLimits:
         half_extents: tuple[float, float] | None = None,
         below: float = BELOW_TABLE,
         above: float = ABOVE_TABLE,
-        **kwargs,
+        **kwargs: Any,  # the other SafetyLimits fields
     ) -> SafetyLimits:
         """Box over the table footprint, z in [table_height - below, table_height + above]."""
         from hapticlog.workspace import DEFAULT_TABLE_HEIGHT, TABLE_CENTRE_XY, TABLE_HALF_EXTENTS
@@ -136,10 +138,10 @@ class SafetyLimits:
         hx, hy = TABLE_HALF_EXTENTS if half_extents is None else half_extents
         return cls((cx - hx, cy - hy, th - below), (cx + hx, cy + hy, th + above), table_height=th, **kwargs)
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
-    def in_box(self, xyz) -> bool:
+    def in_box(self, xyz: Iterable[SupportsFloat]) -> bool:
         return all(lo <= float(v) <= hi for v, lo, hi in zip(xyz, self.box_min, self.box_max, strict=True))
 
 
@@ -155,6 +157,6 @@ UNDECLARED_HARD_LIMITS = HardLimits(
 )
 
 
-def hard_limits_of(robot) -> HardLimits:
+def hard_limits_of(robot: object) -> HardLimits:
     hard = getattr(robot, "hard_limits", None)
     return hard if isinstance(hard, HardLimits) else UNDECLARED_HARD_LIMITS

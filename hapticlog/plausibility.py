@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import numpy.typing as npt
 
 MAX_FORCE_N = 10_000.0
 MAX_TORQUE_NM = 1_000.0
@@ -41,14 +42,14 @@ WRENCH_LIMITS = (
 POSITION_LIMITS = (Limit("positions", slice(0, 3), MAX_POSITION_M, "m", _METRES),)
 
 
-def first_over(values: np.ndarray, limit: Limit) -> int | None:
+def first_over(values: npt.NDArray[np.float64], limit: Limit) -> int | None:
     """The first row of `values` with a |component| in `limit.columns` above `limit.limit`, or None.
     NaN compares false: finiteness is checked separately, with its own message."""
     over = np.flatnonzero((np.abs(values[:, limit.columns]) > limit.limit).any(axis=1))
     return int(over[0]) if len(over) else None
 
 
-def refusal(limit: Limit, values: np.ndarray, where: str) -> str:
+def refusal(limit: Limit, values: npt.NDArray[np.float64], where: str) -> str:
     """The one-line refusal of `values` breaking `limit`, `where` naming the first row over it."""
     worst = float(np.abs(values[:, limit.columns]).max())
     return (

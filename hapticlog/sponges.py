@@ -65,7 +65,7 @@ class Sponge:
         """What makes a sponge the sponge it is: two with equal values are one sponge, named or not."""
         return (float(self.stiffness), float(self.lateral_friction), float(self.spinning_friction))
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, float | str]:
         out: dict[str, float | str] = {
             "stiffness": float(self.stiffness),
             "lateral_friction": float(self.lateral_friction),
@@ -76,7 +76,7 @@ class Sponge:
         return out
 
     @classmethod
-    def from_json(cls, d: dict) -> Sponge:
+    def from_json(cls, d: object) -> Sponge:
         """A sponge from its `meta/sponges.jsonl` record; a ValueError naming the field for a
         missing, non-numeric, non-finite or out-of-range value (labels are read from files that
         may have been edited)."""
@@ -148,7 +148,7 @@ def parse_sponges(spec: str, *, many: bool = True) -> list[Sponge]:
         sponges = _parse_sponges(spec, many)
     except ValueError as err:
         raise HapticlogError(str(err)) from None
-    seen: set = set()
+    seen: set[tuple[float, float, float] | str | None] = set()
     for sponge in sponges:
         keys = {sponge.values, sponge.name} - {None}  # a name names one sponge, values are one sponge
         if keys & seen:

@@ -10,7 +10,7 @@ DEFAULT_TABLE_HEIGHT = 0.20  # world z of the table's top face
 MAX_TABLE_HEIGHT = 0.75
 
 
-def check_table_height(table_height) -> float:
+def check_table_height(table_height: float) -> float:
     """The table height as a float, or one HapticlogError: above the floor the arm stands on and no
     higher than it can reach."""
     import math

@@ -24,14 +24,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.episode import FPS, PHASES, WIPE_FRAMES, WRENCH_NAMES, Episode, xyz
 from hapticlog.errors import HapticlogError
 from hapticlog.limits import ABOVE_TABLE, BELOW_TABLE, SafetyLimits
 from hapticlog.sponges import STIFFNESS_RANGE
 from hapticlog.workspace import TABLE_HALF_EXTENTS
+
+if TYPE_CHECKING:
+    from hapticlog.robots.protocol import Follower, KinaestheticRobot
 
 _DT = 1.0 / FPS
 
@@ -130,7 +135,7 @@ RANGES: dict[str, tuple[str, float, float, str, str]] = {
 _FLAGS = ("clockwise", "variability")
 
 
-def _refuse(name: str, value, expected: str) -> None:
+def _refuse(name: str, value: object, expected: str) -> None:
     raise HapticlogError(f"demonstrator option {name}={value!r}: expected {expected}")
 
 
@@ -169,7 +174,7 @@ def check_config(c: DemonstratorConfig) -> None:
         _refuse("centre", c.centre, "two finite numbers x,y in m, e.g. centre=0.55,0.0, or null")
 
 
-def check_wipe(c: DemonstratorConfig, start_xy, footprint_half_xy) -> None:
+def check_wipe(c: DemonstratorConfig, start_xy: tuple[float, float], footprint_half_xy: tuple[float, float]) -> None:
     """Refuse, before anything moves, a wiping circle that would take the sponge (half-extents
     `footprint_half_xy` around the tool centre) over the edge of the table (hapticlog.workspace),
     or that moves faster than a replay may. The circle is centred on `c.centre`, or on
@@ -221,7 +226,7 @@ def _smoothstep(u: float) -> float:
 class SimulatedDemonstrator:
     """The hand: `__call__(observation) -> (x, y, z)` once per 10 ms frame (a kinaesthetic follower)."""
 
-    def __init__(self, config: DemonstratorConfig, start_xyz) -> None:
+    def __init__(self, config: DemonstratorConfig, start_xyz: npt.ArrayLike) -> None:
         self.cfg = c = config
         self.start = np.asarray(start_xyz, dtype=float).copy()
         self.centre = np.array(c.centre if c.centre is not None else self.start[:2], dtype=float)
@@ -236,7 +241,7 @@ class SimulatedDemonstrator:
         self._n = 0  # stiffness least squares over contact frames
         self._sd = self._sf = self._sfd = self._sdd = 0.0
         self._sft = self._sfn = 0.0  # friction evidence
-        self._prev_xy: np.ndarray | None = None
+        self._prev_xy: npt.NDArray[np.float64] | None = None
         self._armed = False
         self._prev_z: float | None = None
         rng = np.random.default_rng(c.seed)
@@ -272,9 +277,10 @@ class SimulatedDemonstrator:
         c = self.cfg
         f_k = c.f_max * (c.k_ref / max(self.k_hat, 1.0)) ** c.alpha
         f_mu = c.f_drag / max(self.mu_hat, 1e-3)
-        return self._force_scale / (1.0 / f_k + 1.0 / f_mu)
+        force: float = self._force_scale / (1.0 / f_k + 1.0 / f_mu)
+        return force
 
-    def __call__(self, obs: dict) -> tuple[float, float, float]:
+    def __call__(self, obs: dict[str, Any]) -> tuple[float, float, float]:
         c = self.cfg
         t = self.frame * _DT
         self.frame += 1
@@ -336,12 +342,12 @@ class SimulatedDemonstrator:
         self.hand[2] = self.z_contact - self.depth_cmd
         return self._out(t, self.hand)
 
-    def _out(self, t: float, hand: np.ndarray) -> tuple[float, float, float]:
+    def _out(self, t: float, hand: npt.NDArray[np.float64]) -> tuple[float, float, float]:
         trem = (self._trem_a * np.sin(2 * math.pi * self._trem_f * t + self._trem_p)).sum(axis=1)
         return float(hand[0] + trem[0]), float(hand[1] + trem[1]), float(hand[2] + trem[2])
 
 
-def record_kinaesthetic(robot, follower=None) -> Episode:
+def record_kinaesthetic(robot: KinaestheticRobot, follower: Follower | None = None) -> Episode:
     """Read 2000 frames (20 s at 100 Hz, phase `wipe`) from a robot in kinaesthetic mode.
 
     On a real arm `follower` is None: the driver's gravity-compensation mode is switched on and a
@@ -363,7 +369,7 @@ def record_kinaesthetic(robot, follower=None) -> Episode:
     return Episode(force, state, state.copy(), np.full(WIPE_FRAMES, PHASES.index("wipe")))
 
 
-def demonstrate(robot, config: DemonstratorConfig | None = None) -> Episode:
+def demonstrate(robot: KinaestheticRobot, config: DemonstratorConfig | None = None) -> Episode:
     """Record one 2000-frame `wipe` demonstration by the simulated demonstrator through the
     robot's kinaesthetic mode. Starts from wherever the arm is (after `explore`, lifted clear
     above the explored spot)."""
@@ -375,5 +381,5 @@ def demonstrate(robot, config: DemonstratorConfig | None = None) -> Episode:
     obs = robot.get_observation()
     hand = SimulatedDemonstrator(config, xyz(obs))
     episode = record_kinaesthetic(robot, hand)
-    robot.demonstrator = hand  # for inspection (estimates felt); harmless on any robot object
+    robot.demonstrator = hand  # type: ignore[attr-defined]  # for inspection (estimates felt); harmless on any robot object
     return episode

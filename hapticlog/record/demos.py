@@ -9,7 +9,7 @@ import json
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 from hapticlog.dataset.files import a_dataset
 from hapticlog.dataset.reader import read_hapticlog_meta
@@ -19,7 +19,11 @@ from hapticlog.errors import HapticlogError
 from hapticlog.record.recorder import RecordSummary, sigterm_as_interrupt
 from hapticlog.robots.factory import is_simulated, make_robot_from_spec
 from hapticlog.robots.options import config_from_options
-from hapticlog.robots.protocol import KinaestheticRobot, is_a
+from hapticlog.robots.protocol import KinaestheticRobot, SimulatedRobot, is_a
+from hapticlog.sponges import Sponge
+
+if TYPE_CHECKING:
+    from hapticlog.robots.pacing import JitterReport
 
 
 def demo_seed(seed: int, episode_index: int) -> int:
@@ -29,7 +33,9 @@ def demo_seed(seed: int, episode_index: int) -> int:
     return int(np.random.SeedSequence([seed, episode_index]).generate_state(1)[0])
 
 
-def _check_same_demo_settings(root: Path, prior: dict, recording: dict, config: dict, episodes: list[dict]) -> None:
+def _check_same_demo_settings(
+    root: Path, prior: dict[str, Any], recording: dict[str, Any], config: dict[str, Any], episodes: list[dict[str, Any]]
+) -> None:
     """Refuse to add to a demo dataset episodes recorded with another seed, robot, table or
     demonstrator: they would not be the demonstrations the dataset describes."""
     for key in ("seed", "robot", "table_height"):
@@ -52,11 +58,11 @@ def _check_same_demo_settings(root: Path, prior: dict, recording: dict, config: 
 
 def record_demos(
     root: str | Path,
-    sponges: list,
+    sponges: list[Sponge],
     seed: int = 0,
     *,
-    robot=None,
-    demonstrator: dict | None = None,
+    robot: KinaestheticRobot | None = None,
+    demonstrator: dict[str, Any] | None = None,
     realtime: bool = False,
     resume: bool = False,
     on_episode: Callable[[int, Episode, object], None] | None = None,
@@ -104,8 +110,8 @@ def record_demos(
             raise HapticlogError(f"--robot-option: robot {robot_name!r}: {err}") from None
     recorded = 0
     interrupted = False
-    jitter: list = []
-    skipped: list = []
+    jitter: list[tuple[int, JitterReport]] = []
+    skipped: list[Sponge] = []
     try:
         simulated = is_simulated(robot)
         if simulated:
@@ -141,7 +147,7 @@ def record_demos(
                 for sponge in sponges:
                     index = writer.num_episodes
                     if simulated:
-                        robot.set_sponge(sponge)
+                        cast(SimulatedRobot, robot).set_sponge(sponge)  # is_simulated looks through proxies
                     elif prompt is not None:
                         prompt(f"mount sponge {sponge.name or sponge}, then press Enter")
                     exploration = explore(PacedRobot(robot) if self_paced else robot)
@@ -158,7 +164,7 @@ def record_demos(
                         extra = {}
                     episode = Episode.concat([exploration, wipe])
                     if self_paced:
-                        report = paced.pacer.report()
+                        report = cast(PacedRobot, paced).pacer.report()  # self_paced: made above
                         extra["pacing"] = report.to_json() if report else None
                         if report:
                             jitter.append((index, report))

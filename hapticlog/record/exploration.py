@@ -29,7 +29,10 @@ end-effector xyz. Only `send_action` / `get_observation` (and `reset_to_home`) a
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.episode import (
     FPS,
@@ -42,6 +45,7 @@ from hapticlog.episode import (
     xyz_action,
 )
 from hapticlog.robots.contact import PRESS_SPEED, start_exploration
+from hapticlog.robots.protocol import ArmRobot
 
 LATERAL_SPEED = 0.05  # m/s, along x
 LIFT_FRAMES = 10
@@ -50,11 +54,11 @@ LIFT_CLEARANCE_M = 0.03
 _DT = 1.0 / FPS
 
 
-def _act(robot, target: np.ndarray) -> dict:
+def _act(robot: ArmRobot, target: npt.NDArray[np.float64]) -> dict[str, Any]:
     return robot.send_action(xyz_action(target))
 
 
-def advance_exploration(target: np.ndarray, i: int) -> None:
+def advance_exploration(target: npt.NDArray[np.float64], i: int) -> None:
     """Move `target` (in place) to frame i's commanded position (steps 3-4)."""
     if i < PRESS_FRAMES:
         target[2] -= PRESS_SPEED * _DT
@@ -64,10 +68,10 @@ def advance_exploration(target: np.ndarray, i: int) -> None:
         target[0] -= LATERAL_SPEED * _DT
 
 
-def lift_targets(target: np.ndarray, z_contact: float) -> list[np.ndarray]:
+def lift_targets(target: npt.NDArray[np.float64], z_contact: float) -> list[npt.NDArray[np.float64]]:
     """Step 5 (not recorded): the targets that lift the sponge clear after the exploration."""
     z0, z1 = target[2], z_contact + LIFT_CLEARANCE_M
-    out = []
+    out: list[npt.NDArray[np.float64]] = []
     for j in range(1, LIFT_FRAMES + 1):
         u = j / LIFT_FRAMES
         # smoothstep: no velocity jump at the end
@@ -75,7 +79,7 @@ def lift_targets(target: np.ndarray, z_contact: float) -> list[np.ndarray]:
     return out
 
 
-def explore(robot) -> Episode:
+def explore(robot: ArmRobot) -> Episode:
     target, z_contact = start_exploration(robot)
     n = PRESS_FRAMES + LATERAL_FRAMES
     force = np.empty((n, 6))

@@ -16,6 +16,7 @@ advance (docs/lab.md):
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 from hapticlog.record.demonstrator import DemonstratorConfig
 
@@ -29,12 +30,12 @@ LAB_DEMONSTRATOR = {
 }
 
 
-def lab_demonstrator_options(**overrides) -> dict:
+def lab_demonstrator_options(**overrides: Any) -> dict[str, Any]:
     """The lab parameters as DemonstratorConfig fields (e.g. for `record_demos(demonstrator=...)`)."""
     out = {**LAB_DEMONSTRATOR, **overrides}
     DemonstratorConfig(**out)  # refuse unknown fields now
     return out
 
 
-def lab_demonstrator_config(**overrides) -> DemonstratorConfig:
+def lab_demonstrator_config(**overrides: Any) -> DemonstratorConfig:
     return dataclasses.replace(DemonstratorConfig(), **lab_demonstrator_options(**overrides))

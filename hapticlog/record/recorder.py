@@ -17,6 +17,8 @@ import signal
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from types import FrameType
+from typing import TYPE_CHECKING, NoReturn
 
 from hapticlog.dataset.files import HAPTICLOG_META
 from hapticlog.dataset.reader import read_hapticlog_meta
@@ -25,6 +27,9 @@ from hapticlog.episode import Episode
 from hapticlog.errors import HapticlogError
 from hapticlog.record.workers import check_workers, explore_episodes
 from hapticlog.sponges import random_sponge
+
+if TYPE_CHECKING:
+    from hapticlog.robots.pacing import JitterReport
 
 # The most exploration episodes one dataset may be asked for: about 240 GB and two weeks of
 # simulation on 2 cores (~24 kB and ~0.15 CPU-s each). A larger --episodes is a typo (an extra
@@ -42,8 +47,8 @@ class RecordSummary:
     total: int
     seconds: float
     interrupted: bool = False
-    jitter: list = dataclasses.field(default_factory=list)  # JitterReport per paced episode
-    skipped: list = dataclasses.field(default_factory=list)  # sponges --resume found already recorded
+    jitter: list[tuple[int, JitterReport]] = dataclasses.field(default_factory=list)  # per paced episode
+    skipped: list[str] = dataclasses.field(default_factory=list)  # sponges --resume found already recorded
 
     def line(self) -> str:
         rate = self.recorded / self.seconds if self.seconds > 0 else float("nan")
@@ -63,7 +68,7 @@ class RecordSummary:
 def sigterm_as_interrupt() -> Iterator[None]:
     """Treat SIGTERM like Ctrl-C for the duration, so both leave a committed dataset."""
 
-    def handler(signum, frame):
+    def handler(signum: int, frame: FrameType | None) -> NoReturn:
         raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGTERM, handler)

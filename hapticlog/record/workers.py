@@ -9,16 +9,20 @@ import multiprocessing
 import os
 import signal
 from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
 from hapticlog.episode import Episode
 from hapticlog.errors import HapticlogError
 from hapticlog.robots.factory import make_sim_robot
 from hapticlog.sponges import random_sponge
 
-_worker_robot = None
+if TYPE_CHECKING:
+    from hapticlog.robots.sim.arm import SimArm
+
+_worker_robot: SimArm | None = None
 
 
-def _process_robot():
+def _process_robot() -> SimArm:
     """This process's simulated arm, made on first use (a pool or Ray worker keeps it)."""
     global _worker_robot
     if _worker_robot is None:
@@ -33,7 +37,7 @@ def _init_worker() -> None:
     _process_robot()
 
 
-def explore_sponge(robot, seed: int, index: int) -> Episode:
+def explore_sponge(robot: SimArm, seed: int, index: int) -> Episode:
     from hapticlog.record.exploration import explore
 
     robot.set_sponge(random_sponge(seed, index))

@@ -11,6 +11,7 @@ recording, viewing and MCAP import/export never need.
 """
 
 import importlib
+from typing import Any
 
 _LAZY = {
     "FrankaFR3": "hapticlog.robots.franka_fr3",
@@ -23,7 +24,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:  # the lazily imported attribute, whatever it is
     if name in _LAZY:
         return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'hapticlog.robots' has no attribute {name!r}")

@@ -5,11 +5,14 @@ before LeRobot's loop records its first frame."""
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.episode import FPS, xyz, xyz_action
 from hapticlog.errors import HapticlogError
-from hapticlog.robots.protocol import HomingRobot, SimulatedRobot, is_a
+from hapticlog.robots.protocol import ArmRobot, HomingRobot, SimulatedRobot, is_a
 
 PRESS_SPEED = 0.01  # m/s, normal direction
 CONTACT_THRESHOLD_N = 0.2
@@ -18,7 +21,7 @@ MAX_SEARCH_M = 0.02
 _DT = 1.0 / FPS
 
 
-def _first_contact(robot, target: np.ndarray, dz: float) -> float:
+def _first_contact(robot: ArmRobot, target: npt.NDArray[np.float64], dz: float) -> float:
     """Descend `target` in place until fz exceeds the threshold; return that target height."""
     for _ in range(round(MAX_SEARCH_M / dz)):
         target[2] -= dz
@@ -31,15 +34,15 @@ def _first_contact(robot, target: np.ndarray, dz: float) -> float:
     )
 
 
-def start_exploration(robot) -> tuple[np.ndarray, float]:
+def start_exploration(robot: ArmRobot) -> tuple[npt.NDArray[np.float64], float]:
     """Steps 1-2 (not recorded): reset if the robot can, then find first contact (or take the start
     pose, for a robot whose `exploration_start` is "approach"). Returns (target, z_contact): the
     commanded target the press starts from, and the contact height."""
     if is_a(robot, SimulatedRobot):
-        robot.reset_to_home()
+        cast(SimulatedRobot, robot).reset_to_home()  # is_a looks through a pacing proxy: no isinstance narrowing
     elif is_a(robot, HomingRobot):  # a real arm: to its start pose over the sponge, tared in free air
-        robot.go_home()
-        robot.tare()
+        cast(HomingRobot, robot).go_home()
+        cast(HomingRobot, robot).tare()
     target = xyz(robot.get_observation())
     if getattr(robot, "exploration_start", "contact") == "approach":
         # The robot's protocol starts the press at its fixed approach height (hapticlog.robots.lab): where

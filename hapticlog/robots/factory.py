@@ -12,12 +12,19 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+from typing import TYPE_CHECKING, Any
 
 from hapticlog.errors import HapticlogError
 from hapticlog.robots.options import config_from_options
 
+if TYPE_CHECKING:
+    from lerobot.robots.config import RobotConfig
+    from lerobot.robots.robot import Robot
 
-def make_sim_robot(gui: bool = False):
+    from hapticlog.robots.sim.arm import SimArm
+
+
+def make_sim_robot(gui: bool = False) -> SimArm:
     from hapticlog.robots.sim.arm import SimArm, SimArmConfig
 
     robot = SimArm(SimArmConfig(gui=gui))
@@ -25,7 +32,7 @@ def make_sim_robot(gui: bool = False):
     return robot
 
 
-def make_robot(config):
+def make_robot(config: RobotConfig) -> Robot:
     """The robot of a config: hapticlog's own types by their module or package (hapticlog.robots.<type>,
     which has `<Name>` beside `<Name>Config`), any other through LeRobot's factory."""
     import sys
@@ -59,7 +66,7 @@ def register_robot_types() -> None:
 _OWN_TYPES = ("pybullet_iiwa", "lab_iiwa", "franka_fr3")  # LeRobot robot types defined in hapticlog.robots
 
 
-def make_robot_from_spec(robot: str = "sim", options: dict | None = None, execute: bool = False):
+def make_robot_from_spec(robot: str = "sim", options: dict[str, Any] | None = None, execute: bool = False) -> Robot:
     """`sim` (the PyBullet iiwa) or any registered LeRobot robot config type, with its fields
     (values as given, or strings decoded to each field's type). `execute` (hapticlog's --execute)
     arms a robot whose config has a dry-run switch of its own (`execute`, as franka_fr3's)."""
@@ -91,7 +98,7 @@ def make_robot_from_spec(robot: str = "sim", options: dict | None = None, execut
         raise HapticlogError(f"--robot-option: robot {robot!r}: {err}") from None
 
 
-def is_simulated(robot) -> bool:
+def is_simulated(robot: object) -> bool:
     from hapticlog.robots.protocol import SimulatedRobot, is_a
 
     return is_a(robot, SimulatedRobot)

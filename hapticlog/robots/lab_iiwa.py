@@ -25,6 +25,8 @@ import dataclasses
 
 from lerobot.robots.config import RobotConfig
 
+from hapticlog.robots.lab.bench import BenchTrial
+from hapticlog.robots.lab.material import LabSponge
 from hapticlog.robots.lab.scene import LabScene
 from hapticlog.robots.lab.sensor import sensor_spec
 from hapticlog.robots.pybullet_iiwa import PyBulletIiwa, apply_sponge_option
@@ -35,7 +37,7 @@ from hapticlog.workspace import check_table_height
 
 @RobotConfig.register_subclass("lab_iiwa")
 @dataclasses.dataclass
-class LabIiwaConfig(RobotConfig):
+class LabIiwaConfig(RobotConfig):  # type: ignore[misc, unused-ignore]  # LeRobot is untyped
     seed: int = 0
     sensor: str = "lab_grade"  # none | lab_grade | low_cost
     contact_variability: bool = True  # table height and tool tilt per trial
@@ -92,9 +94,9 @@ class LabIiwa(PyBulletIiwa):
         self._scene().set_trial(trial)
 
     @property
-    def trial(self):
+    def trial(self) -> BenchTrial:
         return self._scene().trial
 
     @property
-    def material(self):
+    def material(self) -> LabSponge:
         return self._scene().material

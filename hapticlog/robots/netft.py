@@ -18,6 +18,7 @@ import struct
 import time
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.errors import HapticlogError
 
@@ -48,11 +49,13 @@ def parse_address(spec: str) -> tuple[str, int]:
 class NetFT:
     """Streaming reader of one Net F/T box: `start()`, then `read()` per control tick, `stop()`."""
 
-    def __init__(self, host: str, port: int = RDT_PORT, counts_per_force: float = 1e6, counts_per_torque: float = 1e6):
+    def __init__(
+        self, host: str, port: int = RDT_PORT, counts_per_force: float = 1e6, counts_per_torque: float = 1e6
+    ) -> None:
         self.address = (host, port)
         self.scale = np.array([1 / counts_per_force] * 3 + [1 / counts_per_torque] * 3)
         self._sock: socket.socket | None = None
-        self._last: np.ndarray | None = None
+        self._last: npt.NDArray[np.float64] | None = None
         self._last_time = 0.0
 
     def start(self, timeout: float = 1.0) -> None:
@@ -70,7 +73,7 @@ class NetFT:
             ) from None
         self._sock.setblocking(False)
 
-    def read(self, stale_after: float = 0.05) -> np.ndarray:
+    def read(self, stale_after: float = 0.05) -> npt.NDArray[np.float64]:
         """The newest wrench (N, N m, sensor frame); a SensorFault when nothing arrived for `stale_after` s."""
         if self._sock is None:
             raise SensorFault(f"Net F/T at {self._where()} is not streaming")

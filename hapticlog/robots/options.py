@@ -7,11 +7,15 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from hapticlog.errors import HapticlogError
 
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
-def _tuple_length(field_type) -> int | None:
+
+def _tuple_length(field_type: Any) -> int | None:
     """N for a field of type tuple[float, ...N times] (or that | None), else None."""
     import typing
 
@@ -25,7 +29,7 @@ def _tuple_length(field_type) -> int | None:
 _EXAMPLES = ("0.55", "0.0", "0.2")
 
 
-def _decode_option(key: str, value, field_type, flag: str):
+def _decode_option(key: str, value: object, field_type: Any, flag: str) -> Any:
     """One option value as its field's type, the way LeRobot's command line (draccus) reads
     `--robot.key=value`: the text is read as YAML, then decoded to the type. A pair or triple of
     numbers may also be written plainly, `centre=0.55,0.0`, as well as `centre=[0.55, 0.0]`."""
@@ -59,7 +63,9 @@ def _decode_option(key: str, value, field_type, flag: str):
     return decoded
 
 
-def config_from_options(config_class, options: dict, flag: str, what: str):
+def config_from_options[T: DataclassInstance](
+    config_class: type[T], options: dict[str, Any], flag: str, what: str
+) -> T:
     """`config_class(**options)` for a dataclass config, each option checked first: an unknown
     key, a value that does not decode to the field's type, or NaN/inf is one HapticlogError
     naming the option and what it expects; so is what the config class itself refuses."""
@@ -67,7 +73,7 @@ def config_from_options(config_class, options: dict, flag: str, what: str):
 
     fields = [f.name for f in dataclasses.fields(config_class) if f.init]
     types = typing.get_type_hints(config_class)
-    decoded = {}
+    decoded: dict[str, Any] = {}
     for key, value in options.items():
         if key not in fields:
             raise HapticlogError(f"{flag} {key}: {what} has no option {key!r}; its options are {', '.join(fields)}")
@@ -84,10 +90,10 @@ def config_from_options(config_class, options: dict, flag: str, what: str):
         raise HapticlogError(f"{flag}: {what}: {err}") from None
 
 
-def parse_options(pairs: list[str], flag: str = "--robot-option") -> dict:
+def parse_options(pairs: list[str], flag: str = "--robot-option") -> dict[str, str]:
     """`key=value` pairs, values kept as text: config_from_options below decodes
     each to its field's type (as LeRobot's own command line does) and says which one is wrong."""
-    out = {}
+    out: dict[str, str] = {}
     for pair in pairs:
         key, sep, value = pair.partition("=")
         key = key.strip()

@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from typing import Any
 
 import numpy as np
 
 from hapticlog.episode import FPS
+from hapticlog.robots.protocol import ArmRobot
 
 
 @dataclasses.dataclass
@@ -32,7 +34,7 @@ class JitterReport:
             f"p99 {self.p99_ms:.3f} ms, max {self.max_ms:.3f} ms, {self.late_ticks} late"
         )
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
 
@@ -78,23 +80,23 @@ class Pacer:
 class PacedRobot:
     """A transparent proxy over a Robot that paces its control ticks to `hz`."""
 
-    def __init__(self, robot, hz: float = FPS) -> None:
+    def __init__(self, robot: ArmRobot, hz: float = FPS) -> None:
         self._robot = robot
         self.pacer = Pacer(hz)
 
-    def send_action(self, action):
+    def send_action(self, action: dict[str, Any]) -> dict[str, Any]:
         self.pacer.tick()
         return self._robot.send_action(action)
 
-    def get_observation(self):
+    def get_observation(self) -> dict[str, Any]:
         if getattr(self._robot, "kinaesthetic", False):
             self.pacer.tick()
         return self._robot.get_observation()
 
     @property
-    def wrapped(self):
+    def wrapped(self) -> ArmRobot:
         """The paced robot (hapticlog.robots.protocol.is_a looks through the proxy with it)."""
         return self._robot
 
-    def __getattr__(self, name):
+    def __getattr__(self, name: str) -> Any:  # a transparent proxy: whatever the robot has
         return getattr(self._robot, name)

@@ -11,14 +11,17 @@ from collections.abc import Callable
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.episode import POSITION_NAMES, WRENCH_NAMES, xyz
 from hapticlog.errors import HapticlogError
 
 OBSERVATION_NAMES = (*POSITION_NAMES, *WRENCH_NAMES)
+# A simulated hand in kinaesthetic mode: the measurement it feels -> where it moves the flange next.
+Follower = Callable[[dict[str, float]], Any]
 
 
-def action_xyz(action: Any) -> np.ndarray:
+def action_xyz(action: Any) -> npt.NDArray[np.float64]:
     """An arm's position action ({"x", "y", "z"}, or a 3-sequence) as a finite (3,) array, or one
     HapticlogError naming the missing key or the non-finite value."""
     if isinstance(action, dict):
@@ -54,11 +57,11 @@ class ArmFeatures:
     dataset writers read them): position actions, position and wrench observations, all floats."""
 
     @property
-    def observation_features(self) -> dict:
+    def observation_features(self) -> dict[str, type]:
         return dict.fromkeys(OBSERVATION_NAMES, float)
 
     @property
-    def action_features(self) -> dict:
+    def action_features(self) -> dict[str, type]:
         return dict.fromkeys(POSITION_NAMES, float)
 
 
@@ -85,7 +88,7 @@ class KinaestheticRobot(ArmRobot, Protocol):
     """Can be guided by hand: while the mode is on, every get_observation() is a measurement of
     where the person moved the arm. `follower` is the simulated hand (None on a real arm)."""
 
-    def start_kinaesthetic(self, follower: Callable[[dict[str, float]], Any] | None = None) -> None: ...
+    def start_kinaesthetic(self, follower: Follower | None = None) -> None: ...
 
     def stop_kinaesthetic(self) -> None: ...
 

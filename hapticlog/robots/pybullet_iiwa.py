@@ -12,7 +12,10 @@ from __future__ import annotations
 
 import dataclasses
 import weakref
+from typing import Any, Protocol
 
+import numpy as np
+import numpy.typing as npt
 from lerobot.robots.config import RobotConfig
 from lerobot.robots.robot import Robot
 
@@ -23,10 +26,20 @@ from hapticlog.sponges import SPONGE_NAMES, Sponge, parse_one_sponge
 
 STARTS = ("home", "contact")
 
-_CONNECTED: weakref.WeakSet = weakref.WeakSet()
+_CONNECTED: weakref.WeakSet[PyBulletIiwa] = weakref.WeakSet()
 
 
-def apply_sponge_option(config) -> None:
+class SpongeOption(Protocol):
+    """The fields apply_sponge_option reads and sets (pybullet_iiwa's and lab_iiwa's configs)."""
+
+    sponge: str | None
+    start: str
+    stiffness: float
+    lateral_friction: float
+    spinning_friction: float
+
+
+def apply_sponge_option(config: SpongeOption) -> None:
     """`config.sponge` (a grid name or `k=..:mu=..`) overrides its stiffness and frictions; `start`
     must be one of STARTS. Shared by the robot configs that LeRobot's command line fills in."""
     if config.start not in STARTS:
@@ -40,7 +53,7 @@ def apply_sponge_option(config) -> None:
         )
 
 
-def connected_arm():
+def connected_arm() -> PyBulletIiwa:
     """The one simulated arm connected in this process: what a simulated demonstrator's hand holds
     (hapticlog's LeRobot teleoperator feels the wrench through it, as a person's hand would)."""
     arms = [a for a in _CONNECTED if a.is_connected]
@@ -54,7 +67,7 @@ def connected_arm():
 
 @RobotConfig.register_subclass("pybullet_iiwa")
 @dataclasses.dataclass
-class PyBulletIiwaConfig(RobotConfig, SimArmConfig):
+class PyBulletIiwaConfig(RobotConfig, SimArmConfig):  # type: ignore[misc, unused-ignore]  # LeRobot is untyped
     sponge: str | None = None  # a grid name (k1-f1 .. k4-f3) or k=..:mu=..[:spin=..]
     start: str = "home"  # where connect() leaves the arm: home, or contact (the exploration start)
 
@@ -64,19 +77,20 @@ class PyBulletIiwaConfig(RobotConfig, SimArmConfig):
         SimArmConfig.__post_init__(self)
 
 
-class PyBulletIiwa(SimArm, Robot):
+class PyBulletIiwa(SimArm, Robot):  # type: ignore[misc, unused-ignore]  # LeRobot is untyped
     config_class = PyBulletIiwaConfig
     name = "pybullet_iiwa"
 
-    def __init__(self, config: PyBulletIiwaConfig):
+    def __init__(self, config: PyBulletIiwaConfig) -> None:
         Robot.__init__(self, config)
         SimArm.__init__(self, config)
-        self.cameras: dict = {}  # LeRobot's loops size their image writers by len(robot.cameras)
+        self.cameras: dict[str, Any] = {}  # LeRobot's loops size their image writers by len(robot.cameras)
         self.sponge = Sponge(config.stiffness, config.lateral_friction, config.spinning_friction, name=config.sponge)
-        self.contact_start: tuple | None = None  # (target, z_contact) after connect with start=contact
+        # (target, z_contact) after connect with start=contact
+        self.contact_start: tuple[npt.NDArray[np.float64], float] | None = None
 
     @property
-    def observation_features(self) -> dict:
+    def observation_features(self) -> dict[str, type]:
         return {**super().observation_features, **dict.fromkeys(SPONGE_NAMES, float)}
 
     def get_observation(self) -> dict[str, float]:

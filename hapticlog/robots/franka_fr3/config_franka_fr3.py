@@ -8,6 +8,8 @@ import dataclasses
 import ipaddress
 import math
 import socket
+from collections.abc import Iterable
+from typing import SupportsFloat
 
 from lerobot.robots.config import RobotConfig
 
@@ -34,7 +36,7 @@ MAX_FORCE_LIMIT = 100.0
 
 @RobotConfig.register_subclass("franka_fr3")
 @dataclasses.dataclass
-class FrankaFR3Config(RobotConfig):
+class FrankaFR3Config(RobotConfig):  # type: ignore[misc, unused-ignore]  # LeRobot is untyped
     host: str = "172.16.0.2"  # the arm's FCI address (Franka's default for the control box)
     execute: bool = False  # dry run unless true: connected and read, never moved
     # m, base-frame z of the table top: required (no default a real table could silently disagree with);
@@ -134,7 +136,7 @@ class FrankaFR3Config(RobotConfig):
             raise ValueError(str(err)) from None
 
 
-def _rounded(v) -> list[float]:
+def _rounded(v: Iterable[SupportsFloat]) -> list[float]:
     return [round(float(x), 4) for x in v]
 
 

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import os
 import socket
+from types import TracebackType
+from typing import Literal
 
 from hapticlog.errors import HapticlogError
 
@@ -30,10 +32,12 @@ class FrankyFaults:
         self.host, self.doing = host, doing
         self._scheduling = (os.sched_getscheduler(0), os.sched_getparam(0)) if keep_scheduling else None
 
-    def __enter__(self):
+    def __enter__(self) -> FrankyFaults:
         return self
 
-    def __exit__(self, kind, err, tb):
+    def __exit__(
+        self, kind: type[BaseException] | None, err: BaseException | None, tb: TracebackType | None
+    ) -> Literal[False]:
         if self._scheduling is not None and os.sched_getscheduler(0) != self._scheduling[0]:
             os.sched_setscheduler(0, *self._scheduling)
         if err is None or isinstance(err, HapticlogError) or not isinstance(err, Exception):

@@ -41,10 +41,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
+import numpy.typing as npt
 from lerobot.robots.robot import Robot
+
+if TYPE_CHECKING:
+    import franky
 
 from hapticlog.episode import POSITION_NAMES
 from hapticlog.errors import HapticlogError
@@ -53,7 +57,7 @@ from hapticlog.robots.franka_fr3.config_franka_fr3 import JOINT_TORQUE_LIMITS, R
 from hapticlog.robots.franka_fr3.faults import ArmFault, FrankyFaults, check_reachable, is_connection_loss, one_line
 from hapticlog.robots.franka_fr3.frames import ee_pose, face_position, sensor_to_base
 from hapticlog.robots.netft import NetFT, parse_address
-from hapticlog.robots.protocol import OBSERVATION_NAMES, ArmFeatures, NeedsNoCalibration, action_xyz
+from hapticlog.robots.protocol import OBSERVATION_NAMES, ArmFeatures, Follower, NeedsNoCalibration, action_xyz
 
 _POS = POSITION_NAMES
 _OBS = OBSERVATION_NAMES
@@ -64,18 +68,18 @@ SIM_CLOCK_STALL = 1.0  # s of wall time a simulator's clock may stand still befo
 GUIDING_DAMPING = 20.0  # N s/m, translational, while a person guides the arm (no stiffness)
 
 
-class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared at connect
+class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # type: ignore[misc, unused-ignore]  # LeRobot is untyped; the wrench is tared at connect
     config_class = FrankaFR3Config
     name = "franka_fr3"
 
-    def __init__(self, config: FrankaFR3Config):
+    def __init__(self, config: FrankaFR3Config) -> None:
         super().__init__(config)
         self.config = config
-        self.cameras: dict = {}  # LeRobot's loops size their image writers by len(robot.cameras)
+        self.cameras: dict[str, Any] = {}  # LeRobot's loops size their image writers by len(robot.cameras)
         self._box = config.limits()
         self._arm: Any = None  # franky.Robot once connected
         self._tracker: Any = None  # the streaming impedance controller, started by the first command
-        self._target: np.ndarray | None = None  # last commanded face position
+        self._target: npt.NDArray[np.float64] | None = None  # last commanded face position
         self._sent_at: float | None = None  # the arm's clock (s) when it was commanded
         self._tare = np.zeros(6)
         self._kinaesthetic = False
@@ -99,7 +103,7 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         return self.config.table_height
 
     @property
-    def home_position(self) -> np.ndarray:
+    def home_position(self) -> npt.NDArray[np.float64]:
         c = self.config
         return np.array([c.home_x, c.home_y, self.table_height + c.home_clearance])
 
@@ -109,7 +113,7 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         return self._box.box_min, self._box.box_max
 
     @property
-    def start_on_execute(self) -> np.ndarray | None:
+    def start_on_execute(self) -> npt.NDArray[np.float64] | None:
         """Where a replay starts when executing: connect() moves home first (the dry run plans from here)."""
         return self.home_position
 
@@ -237,7 +241,7 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
     def kinaesthetic(self) -> bool:
         return self._kinaesthetic
 
-    def start_kinaesthetic(self, follower=None) -> None:
+    def start_kinaesthetic(self, follower: Follower | None = None) -> None:
         """Guiding mode: no translational stiffness (a person moves the sponge), the face held down."""
         if follower is not None:
             raise HapticlogError("franka_fr3 is a real arm: a person guides it, there is no simulated follower")
@@ -279,7 +283,7 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
 
             raise DeviceNotConnectedError(f"{self} is not connected. Run `.connect()` first.")
 
-    def _wrench(self, state, quaternion) -> np.ndarray:
+    def _wrench(self, state: franky.RobotState, quaternion: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Untared, world-aligned wrench on the sponge: the wrist sensor's, or libfranka's estimate."""
         if self._ft is None:
             return 0.0 - np.asarray(state.O_F_ext_hat_K, dtype=float)  # 0.0 -: no -0.0
@@ -292,10 +296,10 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         if sensor is not None:
             sensor.stop()
 
-    def _ee_pose(self, face: np.ndarray):
+    def _ee_pose(self, face: npt.NDArray[np.float64]) -> franky.Affine:
         return ee_pose(face, self.config.tool_offset)
 
-    def _measured_face(self) -> np.ndarray:
+    def _measured_face(self) -> npt.NDArray[np.float64]:
         return np.array([self.get_observation()[k] for k in _POS])
 
     def go_home(self) -> None:
@@ -356,7 +360,7 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         with self._faults("stopping the controller"):
             tracker.stop()
 
-    def _raise_fault(self):
+    def _raise_fault(self) -> NoReturn:
         """The controller ended on its own: libfranka's stored error (a reflex, a limit) as one line."""
         self._tracker = None
         reason = "the controller stopped"
@@ -367,11 +371,11 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # the wrench is tared 
         what = "lost the connection to the arm" if is_connection_loss(reason) else "the arm stopped"
         raise ArmFault(f"franka_fr3 at {self.config.host}: {what}: {reason}; the motion was aborted")
 
-    def _faults(self, doing: str):
+    def _faults(self, doing: str) -> FrankyFaults:
         return FrankyFaults(self.config.host, doing, keep_scheduling=not self.config.enforces_realtime)
 
 
-def _release(arm) -> None:
+def _release(arm: franky.Robot) -> None:
     """Close the connection now: libfranka closes it only when its Robot is destroyed, and a frame kept
     by an exception's traceback (a refused command, say) can keep it alive until the cyclic garbage
     collector runs. Until then the control box (and franky-sim) serves no other client."""

@@ -22,6 +22,7 @@ import dataclasses
 import math
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.sponges import Sponge
 
@@ -67,7 +68,7 @@ def draw_trial(
     )
 
 
-def face_offsets(trial: BenchTrial) -> np.ndarray:
+def face_offsets(trial: BenchTrial) -> npt.NDArray[np.float64]:
     """World offsets (N, 3) of the face's contact points from the tcp (face centre), tilted."""
     nx, ny = FACE_GRID
     sx, sy = FACE_SIZE
@@ -78,4 +79,5 @@ def face_offsets(trial: BenchTrial) -> np.ndarray:
     cy, syn = math.cos(trial.tilt_y), math.sin(trial.tilt_y)
     rx = np.array([[1, 0, 0], [0, cx, -sxn], [0, sxn, cx]])
     ry = np.array([[cy, 0, syn], [0, 1, 0], [-syn, 0, cy]])
-    return pts @ (rx @ ry).T
+    offsets: npt.NDArray[np.float64] = pts @ (rx @ ry).T
+    return offsets

@@ -33,6 +33,7 @@ import dataclasses
 import math
 
 import numpy as np
+import numpy.typing as npt
 from scipy import signal
 
 from hapticlog.sponges import Sponge
@@ -72,11 +73,12 @@ class LabSponge:
             mu_s=STATIC_OVER_KINETIC * mu_k,
         )
 
-    def relaxed_force(self, depth) -> np.ndarray:
+    def relaxed_force(self, depth: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Equilibrium (fully relaxed) normal force of the whole face at a uniform depth."""
-        return self.f_ref * (np.maximum(depth, 0.0) / self.d_ref) ** self.n
+        force: npt.NDArray[np.float64] = self.f_ref * (np.maximum(depth, 0.0) / self.d_ref) ** self.n
+        return force
 
-    def instant_force(self, depth) -> np.ndarray:
+    def instant_force(self, depth: npt.ArrayLike) -> npt.NDArray[np.float64]:
         return self.relaxed_force(depth) / self.g
 
     def mu(self, speed: float) -> float:
@@ -103,10 +105,10 @@ class ContactModel:
         self.slipping = False
 
     @property
-    def shear(self) -> np.ndarray:
+    def shear(self) -> npt.NDArray[np.float64]:
         return np.array(self._shear)
 
-    def normal_forces(self, depth: np.ndarray) -> np.ndarray:
+    def normal_forces(self, depth: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """Per-point normal force for per-point depths (m) at the next sample, shape (n_points,), or
         at the next k samples at once, shape (k, n_points) (one row per sample, oldest first)."""
         s = self.sponge
@@ -123,9 +125,10 @@ class ContactModel:
         h = signal.lfilter(self._h_num, self._h_den, e - e_all[:-1], axis=0, zi=self._a * self.h[None])[0]
         f = s.g * e + h + s.hc_damping * e * (rows[1:] - rows[:-1]) / self.dt
         self.h, self._d = h[-1], rows[-1]
-        return np.maximum(f if d.ndim > 1 else f[0], 0.0)
+        force: npt.NDArray[np.float64] = np.maximum(f if d.ndim > 1 else f[0], 0.0)
+        return force
 
-    def friction(self, normal, velocity) -> np.ndarray:
+    def friction(self, normal: npt.ArrayLike, velocity: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """Tangential force (xy) of the table on the pad for the total normal force and the tool
         velocity: one sample (normal a float; shape (2,)) or k consecutive samples at one velocity
         (normal shape (k,); shape (k, 2))."""

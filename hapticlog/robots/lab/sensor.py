@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import numpy.typing as npt
 from scipy import signal
 
 from hapticlog.episode import FPS
@@ -76,7 +77,7 @@ def sensor_spec(level: str) -> SensorSpec | None:
     return LEVELS[level]
 
 
-def coupling_matrix(spec: SensorSpec, rng: np.random.Generator) -> np.ndarray:
+def coupling_matrix(spec: SensorSpec, rng: np.random.Generator) -> npt.NDArray[np.float64]:
     """C = I + E, E_ij ~ U(-c, c) off the diagonal of the force and of the torque block."""
     c = np.eye(6)
     for block in (slice(0, 3), slice(3, 6)):
@@ -90,7 +91,7 @@ class FTSensor:
     """Stateful sensor stream. `frame(truth)` takes the true wrench at SAMPLE_HZ over one control
     period, shape (SAMPLE_HZ // FPS, 6), and returns the 100 Hz reading at the period's end."""
 
-    def __init__(self, spec: SensorSpec | None, coupling: np.ndarray | None = None) -> None:
+    def __init__(self, spec: SensorSpec | None, coupling: npt.NDArray[np.float64] | None = None) -> None:
         self.spec = spec
         if spec is None:
             return
@@ -116,12 +117,12 @@ class FTSensor:
         self._k = 0  # samples at SAMPLE_HZ since the episode started
         self._zi = None
 
-    def raw(self, truth: np.ndarray) -> np.ndarray:
+    def raw(self, truth: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """The sensor's own samples (rate_hz) for true wrench samples at SAMPLE_HZ, shape (n, 6):
         coupling, bias, drift, white noise, quantisation. Advances the clock."""
         truth = np.atleast_2d(truth)
         n = len(truth)
-        ends: np.ndarray = np.arange(self._k + 1, self._k + n + 1)  # each sample's end, in SAMPLE_HZ ticks
+        ends: npt.NDArray[np.int_] = np.arange(self._k + 1, self._k + n + 1)  # each sample's end, in SAMPLE_HZ ticks
         self._k += n
         if self._stride > 1:  # the sensor samples at the end of each of its periods
             first = -int(ends[0]) % self._stride  # the first end that is a multiple of the stride
@@ -130,14 +131,17 @@ class FTSensor:
         y = truth @ self.coupling.T + self.bias + t[:, None] * self.drift
         # standard_normal draws what normal(0, 1) does from the same stream, minus its broadcasting
         y = y + self._rng.standard_normal(size=y.shape) * self._sigma
-        return self._q * np.rint(y / self._q)  # what np.round does at 0 decimals, without its wrapper
+        # what np.round does at 0 decimals, without its wrapper
+        samples: npt.NDArray[np.float64] = self._q * np.rint(y / self._q)
+        return samples
 
-    def frame(self, truth: np.ndarray) -> np.ndarray:
+    def frame(self, truth: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         if self.spec is None:
             return np.asarray(truth[-1], dtype=float).copy()
         y = self.raw(truth)
         if self._sos is None:
-            return y[-1]
+            last: npt.NDArray[np.float64] = y[-1]
+            return last
         if self._zi is None:  # start at rest on the first sample, not from zero (no start-up transient)
             self._zi = signal.sosfilt_zi(self._sos)[:, None] * y[0][None, :, None]  # (sections, axes, 2)
         # The public function runs the kernel the lab called directly before
@@ -146,9 +150,10 @@ class FTSensor:
         # samples, ~60 us a call: lab_grade frames take ~1.3x as long as with the kernel called
         # directly, the price of not depending on scipy's internals (docs/benchmarks.md).
         x, self._zi = signal.sosfilt(self._sos, y.T, axis=-1, zi=self._zi)
-        return x[:, -1]
+        filtered: npt.NDArray[np.float64] = x[:, -1]
+        return filtered
 
-    def output_noise_std(self) -> np.ndarray:
+    def output_noise_std(self) -> npt.NDArray[np.float64]:
         """Std of the 100 Hz reading's white-noise part: sigma * sqrt(sum h^2) over the filter's
         impulse response h (sigma itself without a filter); quantisation excluded."""
         if self.spec is None:

@@ -37,6 +37,7 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.episode import POSITION_NAMES
 from hapticlog.errors import HapticlogError
@@ -92,12 +93,12 @@ class ArmScene(Protocol):
     """What SimArm drives: WipingScene, or the lab bench's LabScene wrapping one."""
 
     @property
-    def home_position(self) -> np.ndarray: ...
+    def home_position(self) -> npt.NDArray[np.float64]: ...
     def set_sponge(self, stiffness: float, lateral_friction: float, spinning_friction: float) -> None: ...
     def reset_to_home(self) -> None: ...
-    def step(self, target: np.ndarray) -> None: ...
-    def tcp_position(self) -> np.ndarray: ...
-    def wrench(self) -> np.ndarray: ...
+    def step(self, target: npt.NDArray[np.float64]) -> None: ...
+    def tcp_position(self) -> npt.NDArray[np.float64]: ...
+    def wrench(self) -> npt.NDArray[np.float64]: ...
     def close(self) -> None: ...
 
 
@@ -120,11 +121,11 @@ class SimArm(ArmFeatures, NeedsNoCalibration):
     name = "pybullet_iiwa"
     hard_limits = IIWA_HARD_LIMITS  # the ceiling of every replay's safety limits
 
-    def __init__(self, config: SimArmConfig):
+    def __init__(self, config: SimArmConfig) -> None:
         self.config = config
         self.scene: ArmScene | None = None
         self._follower: Follower | None = None
-        self.last_kinaesthetic_target: np.ndarray | None = None
+        self.last_kinaesthetic_target: npt.NDArray[np.float64] | None = None
         Sponge(config.stiffness, config.lateral_friction, config.spinning_friction)  # validate early
 
     # -- lifecycle -------------------------------------------------------------------------------
@@ -202,7 +203,7 @@ class SimArm(ArmFeatures, NeedsNoCalibration):
         return self.config.table_height
 
     @property
-    def home_position(self) -> np.ndarray:
+    def home_position(self) -> npt.NDArray[np.float64]:
         return self._scene().home_position.copy()
 
     def start_kinaesthetic(self, follower: Follower) -> None:

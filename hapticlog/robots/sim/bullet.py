@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import os
 import sys
+from types import ModuleType
+from typing import cast
 
 
 def _flush_c_stdio() -> None:
@@ -17,7 +19,7 @@ def _flush_c_stdio() -> None:
         pass
 
 
-def _import_quietly():
+def _import_quietly() -> ModuleType:
     if "pybullet" in sys.modules:
         return sys.modules["pybullet"]
     sys.stdout.flush()
@@ -36,7 +38,7 @@ def _import_quietly():
         os.dup2(saved[1], 2)
         for fd in (*saved, devnull):
             os.close(fd)
-    return pybullet
+    return cast(ModuleType, pybullet)  # pybullet ships no type information
 
 
 pybullet = _import_quietly()

@@ -71,6 +71,7 @@ def load_robot(client: int) -> int:
     try:
         with os.fdopen(fd, "w") as f:
             f.write(_robot_urdf())
-        return p.loadURDF(path, useFixedBase=True, physicsClientId=client)
+        body: int = p.loadURDF(path, useFixedBase=True, physicsClientId=client)
+        return body
     finally:
         os.unlink(path)

@@ -32,14 +32,17 @@ of 100, >= 300; default 300, i.e. 3 substeps per period).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.episode import FPS
 from hapticlog.robots.display import require_display
 from hapticlog.robots.sim.bullet import pybullet as p  # without its banner
 from hapticlog.robots.sim.model import FT_JOINT, N_ARM_JOINTS, SPONGE_SIZE, TCP_LINK, load_robot
-from hapticlog.workspace import DEFAULT_TABLE_HEIGHT, TABLE_CENTRE_XY, TABLE_HALF_EXTENTS, check_table_height
+from hapticlog.workspace import DEFAULT_TABLE_HEIGHT as DEFAULT_TABLE_HEIGHT  # re-exported: the sim's default
+from hapticlog.workspace import TABLE_CENTRE_XY, TABLE_HALF_EXTENTS, check_table_height
 
 CONTROL_HZ = FPS
 DEFAULT_PHYSICS_HZ = 300
@@ -140,12 +143,12 @@ class WipingScene:
         self._ik_client = p.connect(p.DIRECT)
         self._ik_robot = load_robot(self._ik_client)
         self._clear_ik_cache()
-        self._tare = np.zeros(6)
+        self._tare: npt.NDArray[np.float64] = np.zeros(6)
         self._com_offset = np.array([0.0, 0.0, SPONGE_SIZE[2] / 2])  # sponge COM in the sensor frame
         self._target = self.home_position.copy()
         self.reset_to_home()
 
-    def _set_ik_seed(self, q) -> None:
+    def _set_ik_seed(self, q: Sequence[float]) -> None:
         p.resetJointStatesMultiDof(
             self._ik_robot, _ARM_JOINTS, [[float(v)] for v in q[:N_ARM_JOINTS]], physicsClientId=self._ik_client
         )
@@ -166,7 +169,7 @@ class WipingScene:
             physicsClientId=self.client,
         )
 
-    def _solve_home(self) -> np.ndarray:
+    def _solve_home(self) -> npt.NDArray[np.float64]:
         c = self.client
         for i, q0 in enumerate(_HOME_SEED):
             p.resetJointState(self.robot, i, q0, 0.0, physicsClientId=c)
@@ -216,7 +219,7 @@ class WipingScene:
             p.stepSimulation(physicsClientId=c)
         self.tare()
 
-    def step(self, target) -> None:
+    def step(self, target: npt.NDArray[np.float64]) -> None:
         """Set the end-effector target (world xyz, m; fixed downward orientation) and advance one
         10 ms control period (`substeps` physics steps)."""
         c = self.client
@@ -265,7 +268,7 @@ class WipingScene:
             p.setPhysicsEngineParameter(numSolverIterations=n, physicsClientId=self.client)
             self._iterations = n
 
-    def _clear_ik_cache(self, keep=None) -> None:
+    def _clear_ik_cache(self, keep: Iterable[float] | None = None) -> None:
         """Node 0 is home; `keep` (the current solution) becomes node 1 when clearing mid-path."""
         # (node of the seed solution, target x, y, z) -> (node of the solution, joint angles)
         self._ik_cache: dict[tuple[int, float, float, float], tuple[int, tuple[float, ...]]] = {}
@@ -276,11 +279,11 @@ class WipingScene:
             self._ik_node = 1
 
     # -- measurement -----------------------------------------------------------------------------
-    def tcp_position(self) -> np.ndarray:
+    def tcp_position(self) -> npt.NDArray[np.float64]:
         """Measured end-effector point (centre of the sponge's contact face), world, m."""
         return np.array(p.getLinkState(self.robot, TCP_LINK, physicsClientId=self.client)[4])
 
-    def _raw_wrench_world(self) -> np.ndarray:
+    def _raw_wrench_world(self) -> npt.NDArray[np.float64]:
         c = self.client
         fx, fy, fz, mx, my, mz = p.getJointState(self.robot, FT_JOINT, physicsClientId=c)[2]
         # Link states are refreshed by every stepSimulation; reset_to_home steps before taring.
@@ -310,15 +313,15 @@ class WipingScene:
         """Zero the F/T sensor at the current (contact-free) reading, as a real sensor is tared."""
         self._tare = self._raw_wrench_world()
 
-    def wrench(self) -> np.ndarray:
+    def wrench(self) -> npt.NDArray[np.float64]:
         """Tared wrench (fx, fy, fz, tx, ty, tz) BY the environment ON the sponge, world axes."""
         return self._raw_wrench_world() - self._tare
 
     @property
-    def target(self) -> np.ndarray:
+    def target(self) -> npt.NDArray[np.float64]:
         return self._target.copy()
 
-    def contact_wrench_truth(self) -> np.ndarray:
+    def contact_wrench_truth(self) -> npt.NDArray[np.float64]:
         """Ground-truth contact force on the sponge summed from PyBullet's contact points (world),
         and its torque about the sensor origin; for tests and diagnostics only."""
         c = self.client
