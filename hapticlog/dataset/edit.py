@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 from hapticlog.dataset.files import a_dataset
 from hapticlog.dataset.reader import HapticDataset
@@ -27,7 +28,7 @@ SETUP_KEYS = ("robot", "table_height", "physics_hz", "sampling")
 _OWN_KEYS = ("merged_from", "selected_from", "episodes")
 
 
-def _write(out: Path, kind: str, picked: list[tuple[HapticDataset, int]], recording: dict) -> int:
+def _write(out: Path, kind: str, picked: list[tuple[HapticDataset, int]], recording: dict[str, Any]) -> int:
     from hapticlog.dataset.writer import HapticDatasetWriter
 
     with HapticDatasetWriter.create(
@@ -39,19 +40,19 @@ def _write(out: Path, kind: str, picked: list[tuple[HapticDataset, int]], record
     return len(picked)
 
 
-def _details(ds: HapticDataset) -> dict:
+def _details(ds: HapticDataset) -> dict[str, Any]:
     details = {k: v for k, v in ds.meta.get("recording", {}).items() if k not in _OWN_KEYS}
     if not details and ds.info.get("robot_type") not in (None, "unknown"):
         details["robot"] = ds.info["robot_type"]  # meta/hapticlog.json dropped by LeRobot's tools, robot_type kept
     return details
 
 
-def _recording(sources: list[HapticDataset], how: dict) -> dict:
+def _recording(sources: list[HapticDataset], how: dict[str, Any]) -> dict[str, Any]:
     """The new dataset's recording details: the sources' own (seed, robot, table height, ...), so
     later appends are checked against them as against the sources; a source that does not record
     a detail (a LeRobot-edited copy) does not count against the others."""
     each = [_details(ds) for ds in sources]
-    kept: dict = {}
+    kept: dict[str, Any] = {}
     for key in dict.fromkeys(k for d in each for k in d):
         known = [(ds.root, d[key]) for ds, d in zip(sources, each, strict=True) if key in d]
         if all(v == known[0][1] for _, v in known):

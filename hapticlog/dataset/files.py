@@ -11,11 +11,18 @@ import json
 import os
 import shutil
 from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 from hapticlog.dataset.lerobot_format import (
+    DatasetInfo,
     serialize_dict,
 )
 from hapticlog.errors import HapticlogError
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
+    import pyarrow as pa
 
 HAPTICLOG_META = "meta/hapticlog.json"
 SPONGES_META = "meta/sponges.jsonl"
@@ -80,17 +87,17 @@ def _naming(err: OSError, path: Path) -> OSError:
     return OSError(err.errno, os.strerror(err.errno), str(path))
 
 
-def _write_json_atomically(data, path: Path) -> None:
+def _write_json_atomically(data: dict[str, Any], path: Path) -> None:
     # LeRobot's write_info/write_stats truncate the file and write it in place; same JSON here
     # (indent=4, ensure_ascii=False, as LeRobot's write_json), but atomically.
     atomic_write_text(path, json.dumps(data, indent=4, ensure_ascii=False))
 
 
-def write_info(info, root: Path) -> None:
+def write_info(info: DatasetInfo, root: Path) -> None:
     _write_json_atomically(info.to_dict(), root / "meta/info.json")
 
 
-def write_stats(stats: dict, root: Path) -> None:
+def write_stats(stats: dict[str, Any], root: Path) -> None:
     _write_json_atomically(serialize_dict(stats), root / "meta/stats.json")
 
 
@@ -98,7 +105,7 @@ def chunk_file(file_number: int, chunks_size: int) -> tuple[int, int]:
     return file_number // chunks_size, file_number % chunks_size
 
 
-def write_parquet_atomically(pq, table, path: Path) -> None:
+def write_parquet_atomically(pq: ModuleType, table: pa.Table, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name("." + path.name + ".tmp")
     try:
@@ -129,7 +136,7 @@ _AT_FDCWD = -100
 _UNSUPPORTED = {errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EXDEV}
 
 
-def write_frames(path: Path, schema, columns: dict) -> None:
+def write_frames(path: Path, schema: pa.Schema, columns: dict[str, npt.NDArray[Any]]) -> None:
     """A data file: Arrow arrays straight from numpy, in the schema (and HF metadata) LeRobot derives
     from the features: `datasets.Dataset.from_dict` would encode every row in Python, ~15 ms/episode."""
     import numpy as np
@@ -147,7 +154,7 @@ def write_frames(path: Path, schema, columns: dict) -> None:
     write_parquet_atomically(pq, pa.Table.from_arrays(arrays, schema=schema), path)
 
 
-def write_rows(path: Path, rows: list[dict]) -> None:
+def write_rows(path: Path, rows: list[dict[str, Any]]) -> None:
     """An episodes-metadata file: one row per episode."""
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -308,7 +315,7 @@ class WriterLock:
             self._fd = None
 
 
-def read_json(path: Path) -> dict:
+def read_json(path: Path) -> dict[str, Any]:
     try:
         data = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as err:

@@ -5,8 +5,10 @@ episode's stats. Written to disk by hapticlog.dataset.writer."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.dataset.labels import SPONGE_KEYS, sponge_values
 from hapticlog.dataset.lerobot_format import episode_stats_fast, flatten_dict
@@ -22,14 +24,14 @@ def frames_and_rows(
     file: int,
     first_episode: int,
     first_frame: int,
-) -> tuple[dict[str, np.ndarray], list[dict], list[dict]]:
+) -> tuple[dict[str, npt.NDArray[Any]], list[dict[str, Any]], list[dict[str, Any]]]:
     """The columns `names` of one data file holding `episodes` (numbered from `first_episode`, their
     frames from `first_frame`), the episodes-metadata rows pointing into data file (chunk, file), and
     each episode's stats."""
     phase_to_task = np.array([tasks.get(p, -1) for p in PHASES], dtype=np.int64)
-    columns: dict[str, list[np.ndarray]] = {k: [] for k in names}
-    rows: list[dict] = []
-    episode_stats: list[dict] = []
+    columns: dict[str, list[npt.NDArray[Any]]] = {k: [] for k in names}
+    rows: list[dict[str, Any]] = []
+    episode_stats: list[dict[str, Any]] = []
     frame = first_frame
     for offset, (ep, sponge) in enumerate(episodes):
         n = len(ep)

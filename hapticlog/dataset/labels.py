@@ -34,8 +34,10 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.dataset.files import RESTORE, SPONGES_META, one_line
 from hapticlog.errors import HapticlogError
@@ -48,20 +50,20 @@ KIND_INFO_KEY = "hapticlog_kind"
 DROP_SPONGES = f"delete {SPONGES_META} to use the labels in the data"
 
 
-def sponge_key(features: dict | None) -> str | None:
+def sponge_key(features: dict[str, Any] | None) -> str | None:
     """The key of the sponge label among a dataset's `features` (SPONGE_KEYS), or None."""
     return next((key for key in SPONGE_KEYS if key in (features or {})), None)
 
 
-def sponge_feature(kind: str | None) -> dict:
+def sponge_feature(kind: str | None) -> dict[str, Any]:
     """The sponge label's feature spec (under SPONGE_KEY in a new dataset) of `kind`."""
-    spec: dict = {"dtype": "float32", "shape": (3,), "names": list(SPONGE_NAMES)}
+    spec: dict[str, Any] = {"dtype": "float32", "shape": (3,), "names": list(SPONGE_NAMES)}
     if kind is not None:
         spec["info"] = {KIND_INFO_KEY: kind}
     return spec
 
 
-def feature_kind(info: dict) -> str | None:
+def feature_kind(info: dict[str, Any]) -> str | None:
     """The kind recorded in info.json's sponge label feature, or None."""
     features = info.get("features") or {}
     spec = features.get(sponge_key(features) or SPONGE_KEY)
@@ -70,12 +72,12 @@ def feature_kind(info: dict) -> str | None:
     return kind if isinstance(kind, str) else None
 
 
-def sponge_values(sponge: Sponge, frames: int) -> np.ndarray:
+def sponge_values(sponge: Sponge, frames: int) -> npt.NDArray[np.float32]:
     """The (frames, 3) float32 sponge label column of one episode."""
     return np.tile(np.asarray(sponge.values, dtype=np.float32), (frames, 1))
 
 
-def _grid_sponge(values: np.ndarray) -> Sponge | None:
+def _grid_sponge(values: npt.NDArray[np.floating[Any]]) -> Sponge | None:
     # float32 in the dataset: equal to a grid sponge to float32 precision
     for s in GRID.values():
         if np.array_equal(values, np.asarray(s.values, dtype=np.float32).astype(float)):
@@ -91,7 +93,7 @@ def data_sponges(root: Path, total: int, key: str = SPONGE_KEY) -> list[Sponge]:
     import pyarrow.parquet as pq
 
     lo_col, hi_col = f"stats/{key}/min", f"stats/{key}/max"
-    by_episode: dict[int, tuple] = {}
+    by_episode: dict[int, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]] = {}  # (min, max)
     for path in sorted((root / "meta/episodes").glob("chunk-*/file-*.parquet")):
         try:
             rows = pq.read_table(
@@ -122,7 +124,7 @@ def data_sponges(root: Path, total: int, key: str = SPONGE_KEY) -> list[Sponge]:
     return sponges
 
 
-def _jsonl_records(root: Path, total: int) -> list[tuple[dict, Sponge]]:
+def _jsonl_records(root: Path, total: int) -> list[tuple[dict[str, Any], Sponge]]:
     """The first `total` lines of meta/sponges.jsonl, each parsed and checked to name its episode;
     lines past them must continue the numbering (an uncommitted commit's, removed by repair)."""
     path = root / SPONGES_META
@@ -151,7 +153,7 @@ def _jsonl_records(root: Path, total: int) -> list[tuple[dict, Sponge]]:
     return out
 
 
-def read_sponges(root: Path, info: dict) -> tuple[list[dict], list[Sponge]]:
+def read_sponges(root: Path, info: dict[str, Any]) -> tuple[list[dict[str, Any]], list[Sponge]]:
     """(records, sponges) of the committed episodes, each label checked against its episode.
 
     With a sponge label feature (SPONGE_KEYS) in the data, that is the label; a meta/sponges.jsonl
@@ -182,7 +184,7 @@ def _label(sponge: Sponge) -> str:
     return f"{sponge.name} ({values})" if sponge.name else f"({values})"
 
 
-def committed_sponge_lines(root: Path, info: dict) -> list[str]:
+def committed_sponge_lines(root: Path, info: dict[str, Any]) -> list[str]:
     """The meta/sponges.jsonl lines of the `info["total_episodes"]` committed episodes; rebuilt from
     the labels in the data when the file is gone (a dataset LeRobot's tools rewrote)."""
     path = root / SPONGES_META

@@ -12,9 +12,13 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
+
+if TYPE_CHECKING:
+    import pyarrow as pa
 
 # lerobot.datasets.dataset_metadata.CODEBASE_VERSION and lerobot.datasets.utils.DEFAULT_*.
 CODEBASE_VERSION = "v3.0"
@@ -44,7 +48,7 @@ class DatasetInfo:
 
     codebase_version: str
     fps: int
-    features: dict[str, dict]
+    features: dict[str, dict[str, Any]]
     total_episodes: int = 0
     total_frames: int = 0
     total_tasks: int = 0
@@ -55,14 +59,14 @@ class DatasetInfo:
     video_path: str | None = None
     robot_type: str | None = None
     splits: dict[str, str] = dataclasses.field(default_factory=dict)
-    tools: list[dict] | None = None
+    tools: list[dict[str, Any]] | None = None
 
     def __post_init__(self) -> None:
         for ft in self.features.values():
             if isinstance(ft.get("shape"), list):
                 ft["shape"] = tuple(ft["shape"])
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         for ft in d["features"].values():
             if isinstance(ft.get("shape"), tuple):
@@ -72,12 +76,12 @@ class DatasetInfo:
         return d
 
     @classmethod
-    def from_dict(cls, data: dict) -> DatasetInfo:
+    def from_dict(cls, data: dict[str, Any]) -> DatasetInfo:
         known = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: v for k, v in data.items() if k in known})
 
 
-def new_dataset_info(fps: int, features: dict, robot_type: str | None) -> DatasetInfo:
+def new_dataset_info(fps: int, features: dict[str, Any], robot_type: str | None) -> DatasetInfo:
     """The info of an empty dataset without videos: what LeRobotDatasetMetadata.create(...,
     use_videos=False) writes (its create_empty_dataset_info, with DEFAULT_FEATURES appended)."""
     import copy
@@ -96,7 +100,7 @@ def load_info(root: Path) -> DatasetInfo:
         return DatasetInfo.from_dict(json.load(f))
 
 
-def flatten_dict(d: dict, parent_key: str = "", sep: str = "/") -> dict:
+def flatten_dict(d: dict[str, Any], parent_key: str = "", sep: str = "/") -> dict[str, Any]:
     """lerobot.utils.utils.flatten_dict: {"a": {"b": 1}} -> {"a/b": 1}."""
     items: list[tuple[str, Any]] = []
     for k, v in d.items():
@@ -108,9 +112,9 @@ def flatten_dict(d: dict, parent_key: str = "", sep: str = "/") -> dict:
     return dict(items)
 
 
-def unflatten_dict(d: dict, sep: str = "/") -> dict:
+def unflatten_dict(d: dict[str, Any], sep: str = "/") -> dict[str, Any]:
     """lerobot.utils.utils.unflatten_dict: {"a/b": 1} -> {"a": {"b": 1}}."""
-    out: dict = {}
+    out: dict[str, Any] = {}
     for key, value in d.items():
         *parents, last = key.split(sep)
         inner = out
@@ -120,7 +124,7 @@ def unflatten_dict(d: dict, sep: str = "/") -> dict:
     return out
 
 
-def serialize_dict(stats: dict) -> dict:
+def serialize_dict(stats: dict[str, Any]) -> dict[str, Any]:
     """lerobot.datasets.utils.serialize_dict for numpy stats: arrays to lists, numpy scalars to
     Python numbers (LeRobot also accepts torch tensors, which hapticlog never has)."""
     out = {}
@@ -136,7 +140,7 @@ def serialize_dict(stats: dict) -> dict:
     return unflatten_dict(out)
 
 
-def load_stats(root: Path) -> dict[str, dict[str, np.ndarray]] | None:
+def load_stats(root: Path) -> dict[str, dict[str, npt.NDArray[Any]]] | None:
     """lerobot.datasets.io_utils.load_stats: stats.json with every value a >=1-d numpy array."""
     path = Path(root) / STATS_PATH
     if not path.exists():
@@ -146,7 +150,7 @@ def load_stats(root: Path) -> dict[str, dict[str, np.ndarray]] | None:
     return unflatten_dict({k: np.atleast_1d(np.array(v)) for k, v in flatten_dict(stats).items()})
 
 
-def aggregate_stats(stats_list: list[dict[str, dict]]) -> dict[str, dict[str, np.ndarray]]:
+def aggregate_stats(stats_list: list[dict[str, dict[str, Any]]]) -> dict[str, dict[str, npt.NDArray[Any]]]:
     """lerobot.datasets.compute_stats.aggregate_stats: min/max of the mins/maxes, count-weighted
     mean, pooled std (parallel variance), count-weighted quantiles, per feature."""
     keys = dict.fromkeys(key for stats in stats_list for key in stats)
@@ -179,7 +183,7 @@ def aggregate_stats(stats_list: list[dict[str, dict]]) -> dict[str, dict[str, np
 STAT_QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
 
 
-def episode_stats_fast(buffer: dict[str, np.ndarray]) -> dict[str, dict[str, np.ndarray]]:
+def episode_stats_fast(buffer: dict[str, npt.NDArray[Any]]) -> dict[str, dict[str, npt.NDArray[Any]]]:
     """Per-episode stats with the keys, shapes and dtypes of LeRobot's `compute_episode_stats`
     (min, max, mean, std, count, q01..q99 per feature dimension), in a few numpy calls.
 
@@ -202,7 +206,7 @@ def episode_stats_fast(buffer: dict[str, np.ndarray]) -> dict[str, dict[str, np.
     return out
 
 
-def hf_arrow_schema(features: dict):
+def hf_arrow_schema(features: dict[str, Any]) -> pa.Schema:
     """The arrow schema of the frames, with the Hugging Face `datasets` metadata LeRobot's reader
     uses: `get_hf_features_from_features(features).arrow_schema` for 1-d numeric features."""
     import pyarrow as pa
@@ -231,7 +235,7 @@ def load_tasks(root: Path) -> dict[str, int]:
     return {task: int(index) for task, index in zip(table["task"], table["task_index"], strict=True)}
 
 
-def tasks_table(tasks: dict[str, int]):
+def tasks_table(tasks: dict[str, int]) -> pa.Table:
     """The table lerobot.datasets.io_utils.write_tasks writes (a pandas DataFrame indexed by
     `task`, via DataFrame.to_parquet), built with pyarrow: the `pandas` metadata is what lets
     pd.read_parquet (LeRobot's load_tasks) restore the index."""

@@ -38,8 +38,10 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.dataset.files import HAPTICLOG_META
 from hapticlog.dataset.labels import OLD_SPONGE_KEY, feature_kind, sponge_key
@@ -57,7 +59,7 @@ OLD_RECORDED_KIND_KEY = "hapticlog_lerobot_record_kind"
 ALIGNMENT = "observation k+1 read as frame k (LeRobot stores the observation before each action); phases by frame"
 
 
-def _info(root: Path) -> dict:
+def _info(root: Path) -> dict[str, Any]:
     try:
         info = json.loads((root / "meta/info.json").read_text())
     except (OSError, ValueError):
@@ -70,7 +72,7 @@ def _info(root: Path) -> dict:
 LEROBOT_RECORD_LENGTHS = (DEMO_FRAMES + 1, DEMO_FRAMES + 1 - EXPLORATION_FRAMES)
 
 
-def _old_marked(info: dict) -> str | None:
+def _old_marked(info: dict[str, Any]) -> str | None:
     extra = ((info.get("features") or {}).get(RECORDED_SPONGE_KEY) or {}).get("info")
     kind = extra.get(OLD_RECORDED_KIND_KEY) if isinstance(extra, dict) else None
     return kind if kind in ("demo", "replay") else None
@@ -96,7 +98,7 @@ def recorded_by_lerobot_record(root: Path) -> list[bool]:
     return [n in LEROBOT_RECORD_LENGTHS for n in episode_lengths(root)]
 
 
-def _candidate(info: dict) -> bool:
+def _candidate(info: dict[str, Any]) -> bool:
     features = info.get("features") or {}
     return info.get("robot_type") in ROBOT_TYPES and sponge_key(features) is not None
 
@@ -138,7 +140,7 @@ def in_lerobot_alignment(root: str | Path) -> bool:
     return not (Path(root) / HAPTICLOG_META).exists() and is_lerobot_recorded(root)
 
 
-def lerobot_recorded_meta(root: str | Path) -> dict | None:
+def lerobot_recorded_meta(root: str | Path) -> dict[str, Any] | None:
     """hapticlog's dataset metadata for a lerobot-record recording of hapticlog's arm, else None."""
     root = Path(root)
     if not is_lerobot_recorded(root):
@@ -152,7 +154,7 @@ def lerobot_recorded_meta(root: str | Path) -> dict | None:
     }
 
 
-def align_frames(cols: dict[str, np.ndarray], observation_keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+def align_frames(cols: dict[str, npt.NDArray[Any]], observation_keys: tuple[str, ...]) -> dict[str, npt.NDArray[Any]]:
     """LeRobot-recorded columns (in episode, frame order) in hapticlog's alignment: each episode's
     observations from its second frame on, paired with the actions from its first frame on (its
     last action, sent after the last measurement, is dropped), and the protocol's phases."""

@@ -4,9 +4,10 @@ sponges, meta) and `read_hapticlog_meta`, each read checked against the last com
 from __future__ import annotations
 
 from pathlib import Path
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.dataset.files import FORMAT_VERSION, HAPTICLOG_META, KINDS, RESTORE, a_dataset, one_line, read_json
 from hapticlog.dataset.labels import SPONGE_KEYS, feature_kind, read_sponges, sponge_key
@@ -35,7 +36,7 @@ from hapticlog.plausibility import POSITION_LIMITS, WRENCH_LIMITS, first_over, r
 from hapticlog.sponges import Sponge
 
 
-def read_hapticlog_meta(root: str | Path) -> dict:
+def read_hapticlog_meta(root: str | Path) -> dict[str, Any]:
     root = Path(root)
     if not root.exists():
         raise HapticlogError(f"no dataset at {root}: the directory does not exist")
@@ -75,7 +76,7 @@ _RECORDING_TYPES: dict[str, tuple[type, ...]] = {
 }
 
 
-def check_recording(path: Path, meta: dict) -> None:
+def check_recording(path: Path, meta: dict[str, Any]) -> None:
     """meta/hapticlog.json's format version and recording settings are what hapticlog wrote: one
     check for every command, so `dataset info` refuses what an append would."""
     version = meta.get("format_version")
@@ -110,11 +111,11 @@ class HapticDataset:
     def __init__(
         self,
         root: Path,
-        hl_meta: dict,
-        info: dict,
-        table: dict[str, np.ndarray],
+        hl_meta: dict[str, Any],
+        info: dict[str, Any],
+        table: dict[str, npt.NDArray[Any]],
         sponges: list[Sponge],
-        sponge_extra: list[dict],
+        sponge_extra: list[dict[str, Any]],
     ) -> None:
         self.root = root
         self.kind: str = hl_meta["kind"]
@@ -175,10 +176,10 @@ class HapticDataset:
         c = self._columns
         return Episode(c[FORCE_KEY][a:b], c[STATE_KEY][a:b], c[ACTION_KEY][a:b], c["phase"][a:b])
 
-    def episode_lengths(self) -> np.ndarray:
+    def episode_lengths(self) -> npt.NDArray[np.int64]:
         return np.diff(self._bounds)
 
-    def _stacked(self, key: str, start: int, stop: int, indices: list[int] | None) -> np.ndarray:
+    def _stacked(self, key: str, start: int, stop: int, indices: list[int] | None) -> npt.NDArray[np.float32]:
         indices = list(range(self.num_episodes)) if indices is None else indices
         lengths = self.episode_lengths()
         short = [i for i in indices if lengths[i] < stop]
@@ -188,13 +189,15 @@ class HapticDataset:
             )
         return np.stack([self._columns[key][self._bounds[i] + start : self._bounds[i] + stop] for i in indices])
 
-    def exploration_forces(self, max_episodes: int | None = None, indices: list[int] | None = None) -> np.ndarray:
+    def exploration_forces(
+        self, max_episodes: int | None = None, indices: list[int] | None = None
+    ) -> npt.NDArray[np.float32]:
         """(E, 400, 6) exploration wrench: the first 400 frames of each episode."""
         if indices is None and max_episodes is not None:
             indices = list(range(min(max_episodes, self.num_episodes)))
         return self._stacked(FORCE_KEY, 0, EXPLORATION_FRAMES, indices)
 
-    def wipe_motion(self, indices: list[int] | None = None) -> np.ndarray:
+    def wipe_motion(self, indices: list[int] | None = None) -> npt.NDArray[np.float32]:
         """(E, 2000, 3) demonstrated wiping motion (measured end-effector xyz) of demo episodes."""
         from hapticlog.episode import DEMO_FRAMES
 
@@ -209,7 +212,7 @@ _FLOAT_KEYS = (FORCE_KEY, STATE_KEY, ACTION_KEY)
 TIMESTAMP_TOLERANCE_S = 1e-4
 
 
-def _check_phases(root: Path, cols: dict[str, np.ndarray]) -> None:
+def _check_phases(root: Path, cols: dict[str, npt.NDArray[Any]]) -> None:
     """Every frame's task follows the protocol: a press or lateral frame is at its protocol frame
     number (0-199, 200-399), and once an episode is wiping it keeps wiping (a replay of a recorded
     wipe is all wipe). Swapped indices in meta/tasks.parquet would otherwise relabel every frame
@@ -229,7 +232,7 @@ def _check_phases(root: Path, cols: dict[str, np.ndarray]) -> None:
         )
 
 
-def _check_sponge_column(root: Path, cols: dict[str, np.ndarray], sponges: list[Sponge], key: str) -> None:
+def _check_sponge_column(root: Path, cols: dict[str, npt.NDArray[Any]], sponges: list[Sponge], key: str) -> None:
     """Every frame's sponge label (column `key`) is its episode's label (one sponge per episode)."""
     labels = np.asarray([s.values for s in sponges], dtype=np.float32)[cols["episode_index"]]
     wrong = np.flatnonzero((cols[key] != labels).any(axis=1))
@@ -242,7 +245,9 @@ def _check_sponge_column(root: Path, cols: dict[str, np.ndarray], sponges: list[
         )
 
 
-def _read_frames(path: Path, rows: list[dict], columns: list[str], num_tasks: int) -> dict[str, np.ndarray]:
+def _read_frames(
+    path: Path, rows: list[dict[str, Any]], columns: list[str], num_tasks: int
+) -> dict[str, npt.NDArray[Any]]:
     """One data file's frames as numpy, in (episode, frame) order, checked against its episodes'
     metadata rows: the episodes and frame numbers it should hold, finite values, known tasks."""
     import pyarrow as pa

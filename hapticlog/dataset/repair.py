@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -71,7 +72,7 @@ def repair(root: str | Path) -> Repair:
         lock.release()
 
 
-def _episode_stats(meta_files: list[Path]) -> list[dict]:
+def _episode_stats(meta_files: list[Path]) -> list[dict[str, Any]]:
     """The per-episode stats stored in episodes-metadata files, in file order."""
     import pyarrow.parquet as pq
 
@@ -82,7 +83,9 @@ def _episode_stats(meta_files: list[Path]) -> list[dict]:
     ]
 
 
-def _complete_commit(root: Path, info: dict, commit: Commit) -> tuple[dict, Commit, dict] | None:
+def _complete_commit(
+    root: Path, info: dict[str, Any], commit: Commit
+) -> tuple[dict[str, Any], Commit, dict[str, Any]] | None:
     """The largest commit past `info` whose files are all complete and agree: (its info, what it
     references, its stats), or None. A writer writes data, episodes metadata, stats and sponges
     before info.json, so episodes with all of these are what a crash just before the commit point

@@ -6,6 +6,7 @@ Kept free of heavy imports so the CLI can show the default in its help (`import 
 from __future__ import annotations
 
 import re
+from typing import Any, TypeGuard
 
 from hapticlog.errors import HapticlogError
 
@@ -23,7 +24,7 @@ _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 NAME_RULE = "letters, digits, '_', '-' and '.', starting with a letter or digit, at most 64 characters"
 
 
-def is_robot_type(name: object) -> bool:
+def is_robot_type(name: object) -> TypeGuard[str]:
     return isinstance(name, str) and _NAME.fullmatch(name) is not None
 
 
@@ -37,7 +38,7 @@ def check_robot_type(name: object, what: str) -> str:
     return name
 
 
-def robot_type_of(recording: dict | None) -> str:
+def robot_type_of(recording: dict[str, Any] | None) -> str:
     """LeRobot's `robot_type` of a new dataset: the robot that recorded it (`recording["robot"]`),
     else UNKNOWN_ROBOT ("unknown"). Not the source it was imported from: "mcap" is no robot, and
     LeRobot's tools and `hapticlog dataset` read robot_type as the robot's name."""

@@ -10,7 +10,7 @@ import re
 from collections import Counter
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from hapticlog.dataset.files import RESTORE, one_line, read_json
 from hapticlog.dataset.labels import read_sponges, sponge_feature, sponge_key
@@ -29,6 +29,10 @@ from hapticlog.episode import (
     PHASES,
 )
 from hapticlog.errors import HapticlogError
+
+if TYPE_CHECKING:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
 
 _NUMBERED = re.compile(r"chunk-(\d+)/file-(\d+)\.parquet")
 EPISODE_COLUMNS = (
@@ -60,7 +64,7 @@ def next_file_number(root: Path, chunks_size: int) -> int:
     return chunk * chunks_size + file + 1
 
 
-def _type_ok(got, want, lists_ok: bool) -> bool:
+def _type_ok(got: pa.DataType, want: pa.DataType, lists_ok: bool) -> bool:
     """`got` is `want`, or (`lists_ok`) a variable-size list of `want`'s fixed-size list values:
     what LeRobot's merge and aggregate write (pandas keeps no list sizes)."""
     import pyarrow as pa
@@ -75,7 +79,7 @@ def _type_ok(got, want, lists_ok: bool) -> bool:
     )
 
 
-def _open_parquet(path: Path, columns: Mapping[str, Any], lists_ok: bool = False):
+def _open_parquet(path: Path, columns: Mapping[str, Any], lists_ok: bool = False) -> pq.ParquetFile:
     """A `pq.ParquetFile` with the named columns (and arrow types, where given), or one error."""
     import pyarrow.parquet as pq
 
@@ -100,7 +104,7 @@ def _open_parquet(path: Path, columns: Mapping[str, Any], lists_ok: bool = False
     return pf
 
 
-def _column_range(pf, name: str) -> tuple[int, int] | None:
+def _column_range(pf: pq.ParquetFile, name: str) -> tuple[int, int] | None:
     """(min, max) of a column from the row groups' statistics, without reading it."""
     j = pf.schema_arrow.get_field_index(name)
     lo: int | None = None
@@ -118,7 +122,7 @@ def _is_count(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and value >= 0
 
 
-def check_info(root: Path, info: dict, features: Mapping[str, dict], exact: bool) -> None:
+def check_info(root: Path, info: dict[str, Any], features: Mapping[str, dict[str, Any]], exact: bool) -> None:
     """info.json's rate, counters and features against hapticlog's schema (`exact`: no others)."""
     path = root / "meta/info.json"
     fps = info.get("fps")
@@ -174,19 +178,19 @@ def check_info(root: Path, info: dict, features: Mapping[str, dict], exact: bool
 class Commit:
     """The files the last commit (info.json) references, checked, and the files it does not."""
 
-    data_files: dict[Path, list[dict]]  # data file -> its committed episode rows, in episode order
+    data_files: dict[Path, list[dict[str, Any]]]  # data file -> its committed episode rows, in episode order
     meta_files: list[Path]  # episodes-metadata files holding committed episodes
     leftovers: list[Path]  # unreferenced files numbered past every committed one: a crashed commit's
     strays: list[Path]  # unreferenced files numbered among committed ones: not ours to remove
 
 
-def read_commit(root: Path, info: dict, data_columns: Mapping[str, Any], lists_ok: bool = False) -> Commit:
+def read_commit(root: Path, info: dict[str, Any], data_columns: Mapping[str, Any], lists_ok: bool = False) -> Commit:
     """Check that meta/episodes and the data files hold exactly the episodes and frames info.json
     commits: episodes 0..N-1 once each, contiguous frame ranges adding up to total_frames, every
     referenced data file present, readable, with `data_columns` and the frames it should hold
     (`lists_ok`: the reader also takes a variable-size list column for a fixed-size one)."""
     total, frames = info["total_episodes"], info["total_frames"]
-    rows: list[dict] = []
+    rows: list[dict[str, Any]] = []
     committed_meta: dict[tuple[int, int], Path] = {}
     uncommitted_meta: dict[tuple[int, int], Path] = {}
     for key, path in numbered_files(root / "meta/episodes").items():
@@ -238,10 +242,10 @@ def read_commit(root: Path, info: dict, data_columns: Mapping[str, Any], lists_o
             f"{root}: meta/info.json counts {frames} frames, but its {total} episodes hold {start}; {RESTORE}"
         )
     on_disk = numbered_files(root / "data")
-    by_file: dict[tuple[int, int], list[dict]] = {}
+    by_file: dict[tuple[int, int], list[dict[str, Any]]] = {}
     for r in rows:
         by_file.setdefault((r["data/chunk_index"], r["data/file_index"]), []).append(r)
-    data_files: dict[Path, list[dict]] = {}
+    data_files: dict[Path, list[dict[str, Any]]] = {}
     for (chunk, file), group in by_file.items():
         first, last = group[0]["episode_index"], group[-1]["episode_index"]
         data_path = on_disk.get((chunk, file))

@@ -76,6 +76,7 @@ from hapticlog.dataset.lerobot_format import (
     DEFAULT_EPISODES_PATH,
     DEFAULT_TASKS_PATH,
     INFO_PATH,
+    DatasetInfo,
     aggregate_stats,
     hf_arrow_schema,
     load_info,
@@ -108,7 +109,7 @@ class HapticDatasetWriter:
     """
 
     def __init__(
-        self, root: Path, hl_meta: dict, commit_every: int, lock: WriterLock, staged: Path | None = None
+        self, root: Path, hl_meta: dict[str, Any], commit_every: int, lock: WriterLock, staged: Path | None = None
     ) -> None:
         self.root = Path(root)
         self.hl_meta = hl_meta
@@ -122,7 +123,7 @@ class HapticDatasetWriter:
         self.tasks: dict[str, int] = load_tasks(here) if tasks_path.exists() else {}
         self.features = self.info.features
         self.schema = hf_arrow_schema(self.features)
-        self._pending: list[tuple[Episode, Sponge, dict | None]] = []
+        self._pending: list[tuple[Episode, Sponge, dict[str, Any] | None]] = []
         self._lock: WriterLock | None = lock
         # Files this writer wrote for the pending commit: the only existing files it may replace
         # (when a commit interrupted part-way runs again).
@@ -140,7 +141,7 @@ class HapticDatasetWriter:
         kind: str,
         *,
         repo_id: str | None = None,
-        recording: dict | None = None,
+        recording: dict[str, Any] | None = None,
         commit_every: int = 50,
         flag: str = "--root",
     ) -> HapticDatasetWriter:
@@ -221,7 +222,7 @@ class HapticDatasetWriter:
         """Episodes committed plus episodes waiting for the next commit."""
         return self.info.total_episodes + len(self._pending)
 
-    def add_episode(self, episode: Episode, sponge: Sponge, extra: dict | None = None) -> None:
+    def add_episode(self, episode: Episode, sponge: Sponge, extra: dict[str, Any] | None = None) -> None:
         self._pending.append((episode, sponge, extra))
         if len(self._pending) >= self.commit_every:
             self.commit()
@@ -297,7 +298,7 @@ class HapticDatasetWriter:
         fsync_dir(self.root.parent)
         shutil.rmtree(target)
 
-    def _write_commit(self, here: Path) -> tuple[Any, dict, dict[str, int]]:
+    def _write_commit(self, here: Path) -> tuple[DatasetInfo, dict[str, dict[str, Any]], dict[str, int]]:
         """The pending episodes' files written into `here` (the dataset's next state); returns the new
         info and stats. Idempotent, so a commit interrupted part-way (Ctrl-C, SIGTERM) can run again:
         files are replaced, never appended to, and the writer's state changes only after publishing."""
@@ -359,7 +360,7 @@ class HapticDatasetWriter:
     def __enter__(self) -> HapticDatasetWriter:
         return self
 
-    def __exit__(self, exc_type, exc, tb) -> None:
+    def __exit__(self, *exc: object) -> None:
         # Episodes that finished before an error or Ctrl-C are kept: commit them.
         self.close()
 
@@ -382,7 +383,7 @@ def write_dataset(
     kind: str,
     episodes: list[Episode],
     sponges: list[Sponge],
-    extra_meta: dict | None = None,
+    extra_meta: dict[str, Any] | None = None,
 ) -> Path:
     """Create a dataset holding `episodes` (one sponge each) in one commit."""
     if len(episodes) != len(sponges):

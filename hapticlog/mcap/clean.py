@@ -20,8 +20,11 @@ Every bad input raises `HapticlogError` with one sentence naming the problem (do
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.errors import HapticlogError
 from hapticlog.mcap.decode import FlatMessage, stamp_ns
@@ -38,8 +41,8 @@ class Stream:
 
     topic: str
     frame_id: str
-    t_ns: np.ndarray
-    values: np.ndarray
+    t_ns: npt.NDArray[np.int64]
+    values: npt.NDArray[np.float64]
     time_source: str  # "header.stamp" or "log_time"
 
 
@@ -57,7 +60,9 @@ class RawStreams:
     recovered: bool = False
     metadata: dict[str, dict[str, str]] = dataclasses.field(default_factory=dict)  # MCAP metadata records
     orientation: Stream | None = None  # the pose topic's orientation quaternions (x, y, z, w)
-    tf_static: list[tuple[str, str, tuple, tuple]] = dataclasses.field(default_factory=list)  # parent, child, xyz, quat
+    tf_static: list[tuple[str, str, tuple[float, float, float], tuple[float, float, float, float]]] = dataclasses.field(
+        default_factory=list
+    )  # parent, child, xyz, quat
 
 
 def refuse_above(stream: Stream, limit: Limit) -> None:
@@ -68,7 +73,7 @@ def refuse_above(stream: Stream, limit: Limit) -> None:
         raise HapticlogError(f"topic {stream.topic} has {refusal(limit, stream.values, where)}")
 
 
-def refuse_unstamped(topic: str, stamps: np.ndarray) -> None:
+def refuse_unstamped(topic: str, stamps: npt.NDArray[np.int64]) -> None:
     """Refuse a topic (not all of whose stamps are zero) with zero stamps that are not the start
     of a clock at 0 (module doc): a zero after a nonzero stamp, in the order recorded, or zeros
     followed by a first nonzero stamp more than MAX_GAP_LIMIT_S later (a driver publishing before
@@ -93,7 +98,14 @@ def refuse_unstamped(topic: str, stamps: np.ndarray) -> None:
     )
 
 
-def make_stream(topic: str, rows: list, values_of, width: int, notes: list[str], damaged: bool = False) -> Stream:
+def make_stream(
+    topic: str,
+    rows: list[tuple[int, Any]],
+    values_of: Callable[[Any], Sequence[float]],
+    width: int,
+    notes: list[str],
+    damaged: bool = False,
+) -> Stream:
     if not rows:
         raise HapticlogError(f"topic {topic} has no messages{' before the damage' if damaged else ''}")
     stamps = np.array([stamp_ns(m) for _, m in rows], dtype=np.int64)
@@ -111,7 +123,9 @@ def make_stream(topic: str, rows: list, values_of, width: int, notes: list[str],
     if len(frames) > 1:
         raise HapticlogError(f"topic {topic} changes frame_id within the bag ({', '.join(map(repr, frames))})")
     check_frame_id(frames[0], f"the header.frame_id of topic {topic}")
-    values: np.ndarray = np.array([values_of(m) for _, m in rows], dtype=np.float64).reshape(len(rows), width)
+    values: npt.NDArray[np.float64] = np.array([values_of(m) for _, m in rows], dtype=np.float64).reshape(
+        len(rows), width
+    )
     bad = ~np.isfinite(values).all(axis=1)
     if bad.any():
         raise HapticlogError(
@@ -157,7 +171,7 @@ def make_stream(topic: str, rows: list, values_of, width: int, notes: list[str],
     return Stream(topic, frames[0], t, values, source)
 
 
-def _shown(row: np.ndarray) -> str:
+def _shown(row: npt.NDArray[np.float64]) -> str:
     return "[" + ", ".join(f"{float(v):.6g}" for v in row) + "]"
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Any
 
 from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, Episode
 from hapticlog.errors import HapticlogError
@@ -36,7 +37,7 @@ class BagImport:
     episode: Episode
     kind: str  # "exploration" or "demo"
     notes: list[str]
-    meta: dict  # where the frames came from (file, topics, frames, grid start, split)
+    meta: dict[str, Any]  # where the frames came from (file, topics, frames, grid start, split)
     metadata: dict[str, dict[str, str]] = dataclasses.field(default_factory=dict)  # the bag's MCAP metadata
     path: str | Path = ""
 
@@ -117,7 +118,9 @@ def convert_bag(
     return BagImport(episode, kind, notes, meta, raw.metadata, path)
 
 
-def _phase_marks(raw: RawStreams, res: Resampled, phase_topic: str | None) -> tuple[list, str, list[str]]:
+def _phase_marks(
+    raw: RawStreams, res: Resampled, phase_topic: str | None
+) -> tuple[list[tuple[int, str]], str, list[str]]:
     """The phase marks to split by: the phase topic's; else, for a bag `export mcap --no-phase`
     wrote, its hapticlog metadata's layout (`frames` on the grid from frame 0: an exploration, or
     an exploration then the wipe), so the round trip keeps the episode; else none (contact rule).
@@ -139,7 +142,7 @@ def _phase_marks(raw: RawStreams, res: Resampled, phase_topic: str | None) -> tu
 
 def _wrench_in_world(
     raw: RawStreams, sensor_to_tool: str | None, frames_given: bool
-) -> tuple[RawStreams, dict | None, list[str]]:
+) -> tuple[RawStreams, dict[str, Any] | None, list[str]]:
     """The streams with the wrench rotated into the pose's (world) frame when it is in a sensor
     frame whose mount is known, and what was applied (for provenance), or a refusal."""
     sensor = raw.wrench.frame_id
@@ -175,7 +178,7 @@ def _wrench_in_world(
 
 
 def bag_to_episode(
-    path: str | Path, wrench_topic: str = DEFAULT_WRENCH_TOPIC, pose_topic: str = DEFAULT_POSE_TOPIC, **kwargs
+    path: str | Path, wrench_topic: str = DEFAULT_WRENCH_TOPIC, pose_topic: str = DEFAULT_POSE_TOPIC, **kwargs: Any
 ) -> Episode:
     """The Episode of a bag; keyword arguments as `convert_bag` (whose notes this drops)."""
     return convert_bag(path, wrench_topic, pose_topic, **kwargs).episode

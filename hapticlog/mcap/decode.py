@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import struct
+from typing import Any
 
 from hapticlog.mcap.messages import POSE_TYPE, WRENCH_TYPE
 
@@ -12,7 +13,7 @@ class FlatMessage:
 
     __slots__ = ("floats", "frame_id", "nanosec", "sec")
 
-    def __init__(self, sec: int, nanosec: int, frame_id: str, floats: tuple) -> None:
+    def __init__(self, sec: int, nanosec: int, frame_id: str, floats: tuple[float, ...]) -> None:
         self.sec, self.nanosec, self.frame_id, self.floats = sec, nanosec, frame_id, floats
 
 
@@ -37,7 +38,7 @@ def fast_decode(data: bytes, n_floats: int) -> FlatMessage | None:
     return FlatMessage(sec, nanosec, frame_id, struct.unpack_from(f"<{n_floats}d", data, 4 + start))
 
 
-def stamp_ns(msg) -> int:
+def stamp_ns(msg: Any) -> int:  # a FlatMessage, or mcap_ros2's decoded message (dynamic attributes)
     if isinstance(msg, FlatMessage):
         return msg.sec * 1_000_000_000 + msg.nanosec
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)

@@ -20,8 +20,11 @@ wrench is resampled.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.errors import HapticlogError
 from hapticlog.mcap.messages import QUATERNION_TOLERANCE
@@ -33,17 +36,17 @@ SENSOR_TO_TOOL_FLAG = "--sensor-to-tool"
 class Mount:
     """Where the sensor frame `child` sits in the tool frame `parent`: x_tool = R(quat) x_s + xyz."""
 
-    xyz: tuple[float, float, float]
+    xyz: tuple[float, ...]  # (x, y, z)
     quat: tuple[float, float, float, float]  # x, y, z, w
     parent: str
     child: str
     source: str  # "/tf_static" or "--sensor-to-tool"
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
 
-def unit_quaternion(q, what: str) -> tuple[float, float, float, float]:
+def unit_quaternion(q: npt.ArrayLike, what: str) -> tuple[float, float, float, float]:
     q = np.asarray(q, dtype=float)
     norm = float(np.linalg.norm(q))
     if not np.isfinite(q).all() or abs(norm - 1.0) > QUATERNION_TOLERANCE:
@@ -67,7 +70,7 @@ def parse_sensor_to_tool(text: str, sensor_frame: str) -> Mount:
 
 
 def mount_from_tf_static(
-    transforms: list[tuple[str, str, tuple, tuple]], sensor_frame: str, topic: str
+    transforms: Sequence[tuple[str, str, Sequence[float], Sequence[float]]], sensor_frame: str, topic: str
 ) -> Mount | None:
     """The /tf_static transform (parent, child, xyz, quat) whose child is the sensor frame."""
     found = {(p, tuple(xyz), tuple(q)) for p, c, xyz, q in transforms if c == sensor_frame}
@@ -82,8 +85,12 @@ def mount_from_tf_static(
 
 
 def wrench_to_world(
-    t_ns: np.ndarray, wrench: np.ndarray, pose_t_ns: np.ndarray, pose_quat: np.ndarray, mount: Mount
-) -> np.ndarray:
+    t_ns: npt.NDArray[np.int64],
+    wrench: npt.NDArray[np.float64],
+    pose_t_ns: npt.NDArray[np.int64],
+    pose_quat: npt.NDArray[np.float64],
+    mount: Mount,
+) -> npt.NDArray[np.float64]:
     """(N, 6) wrench samples in the sensor frame at `t_ns` -> world axes, torque still about the
     sensor origin (module doc). `pose_quat` (M, 4) x, y, z, w at `pose_t_ns`, sorted."""
     from scipy.spatial.transform import Rotation, Slerp

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from hapticlog.episode import (
     PHASES,
@@ -27,6 +28,9 @@ from hapticlog.mcap.ros_topics import (
 )
 from hapticlog.plausibility import POSITION_LIMITS, WRENCH_LIMITS
 
+if TYPE_CHECKING:
+    from mcap.records import Channel, Message, Schema
+
 
 def _bag_files(path: Path) -> list[Path]:
     """A .mcap file, or a rosbag2 directory (as `ros2 bag record -s mcap` makes) of .mcap files."""
@@ -40,7 +44,9 @@ def _bag_files(path: Path) -> list[Path]:
     return [path]
 
 
-def _read_records(path: Path, recover: bool, notes: list[str], metadata: dict) -> tuple[dict, dict, list, bool]:
+def _read_records(
+    path: Path, recover: bool, notes: list[str], metadata: dict[str, Any]
+) -> tuple[dict[int, Schema], dict[int, Channel], list[Message], bool]:
     """Schemas, channels and raw message records of one MCAP file, read linearly with CRC checks.
 
     The mcap library reads the stream record by record, so the records before a truncation or
@@ -53,7 +59,7 @@ def _read_records(path: Path, recover: bool, notes: list[str], metadata: dict) -
 
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
-    messages: list = []
+    messages: list[Message] = []
     damaged: Exception | None = None
     with open(path, "rb") as f:
         if not f.read(1):
@@ -125,9 +131,9 @@ def read_bag(
     if phase_topic is not None:
         check_topic_name(phase_topic, "--phase-topic")
     notes: list[str] = []
-    schemas: dict = {}
-    channels: dict = {}
-    messages: list = []
+    schemas: dict[tuple[int, int], Schema] = {}  # (file, id in it)
+    channels: dict[tuple[int, int], tuple[Channel, tuple[int, int] | None]] = {}  # with its schema's key
+    messages: list[tuple[tuple[int, int], Message]] = []
     recovered = False
     metadata: dict[str, dict[str, str]] = {}
     for i, file in enumerate(_bag_files(path)):
@@ -183,7 +189,7 @@ def read_bag(
     for key, (channel, schema_key) in channels.items():
         if channel.topic not in wanted:
             continue
-        schema = schemas.get(schema_key)
+        schema = schemas.get(schema_key) if schema_key is not None else None
         if schema is None or not _type_matches(schema.name, wanted[channel.topic]):
             raise HapticlogError(
                 f"topic {channel.topic} carries {schema.name if schema else 'no schema'} on one of its "
@@ -201,7 +207,7 @@ def read_bag(
                 f"the {schema.name} schema of topic {channel.topic} cannot be parsed ({err})"
             ) from None
 
-    rows: dict[str, list] = {t: [] for t in wanted}
+    rows: dict[str, list[tuple[int, Any]]] = {t: [] for t in wanted}  # (log time, decoded message)
     for key, msg in messages:
         decoder = decoders.get(key)
         if decoder is None:
@@ -217,19 +223,19 @@ def read_bag(
                 f"{wanted[topic]} ({type(err).__name__}: {err})"
             ) from None
 
-    def wrench_values(m) -> Sequence[float]:
+    def wrench_values(m: Any) -> Sequence[float]:  # a FlatMessage or mcap_ros2's dynamic message
         if isinstance(m, FlatMessage):
             return m.floats
         f, t = m.wrench.force, m.wrench.torque
         return [f.x, f.y, f.z, t.x, t.y, t.z]
 
-    def pose_values(m) -> Sequence[float]:
+    def pose_values(m: Any) -> Sequence[float]:
         if isinstance(m, FlatMessage):
             return m.floats[:3]
         p = m.pose.position
         return [p.x, p.y, p.z]
 
-    def orientation_values(m) -> Sequence[float]:
+    def orientation_values(m: Any) -> Sequence[float]:
         if isinstance(m, FlatMessage):
             return m.floats[3:7]
         q = m.pose.orientation

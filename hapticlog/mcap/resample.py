@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.episode import (
     FPS,
@@ -31,16 +32,18 @@ class Resampled:
     """Streams on the common 100 Hz grid: frame k is at `t0_ns + k * FRAME_NS`."""
 
     t0_ns: int
-    force: np.ndarray  # (n, 6)
-    state: np.ndarray  # (n, 3)
-    action: np.ndarray | None  # (n, 3) when a command topic was read
+    force: npt.NDArray[np.float64]  # (n, 6)
+    state: npt.NDArray[np.float64]  # (n, 3)
+    action: npt.NDArray[np.float64] | None  # (n, 3) when a command topic was read
     notes: list[str]
 
     def __len__(self) -> int:
         return len(self.force)
 
 
-def tent_resample(t_ns: np.ndarray, values: np.ndarray, t0_ns: int, n: int, frame_ns: int = FRAME_NS) -> np.ndarray:
+def tent_resample(
+    t_ns: npt.NDArray[np.int64], values: npt.NDArray[np.float64], t0_ns: int, n: int, frame_ns: int = FRAME_NS
+) -> npt.NDArray[np.float64]:
     """Resample a fast, possibly irregular stream to the grid t0 + k*frame by a tent-weighted mean.
 
     A sample at t = t0 + (k + a) * frame, 0 <= a < 1, adds weight (1 - a) to grid point k and a to
@@ -68,7 +71,9 @@ def tent_resample(t_ns: np.ndarray, values: np.ndarray, t0_ns: int, n: int, fram
     return out
 
 
-def linear_resample(t_ns: np.ndarray, values: np.ndarray, t0_ns: int, n: int, frame_ns: int = FRAME_NS) -> np.ndarray:
+def linear_resample(
+    t_ns: npt.NDArray[np.int64], values: npt.NDArray[np.float64], t0_ns: int, n: int, frame_ns: int = FRAME_NS
+) -> npt.NDArray[np.float64]:
     grid = (np.arange(n) * frame_ns).astype(np.float64)
     rel = (t_ns - t0_ns).astype(np.float64)
     return np.stack([np.interp(grid, rel, values[:, j]) for j in range(values.shape[1])], axis=1)

@@ -13,8 +13,10 @@ not cut (`_refuse_unsaid_kind`). The whole import of a bag is hapticlog.mcap.con
 from __future__ import annotations
 
 from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.episode import (
     DEMO_FRAMES,
@@ -110,7 +112,7 @@ def split_frames(
     marks_from: str = "phase topic",
     dataset_kind: str | None = None,
     bag_layout: tuple[str, int] | None = None,
-) -> tuple[Episode, str, dict, list[str]]:
+) -> tuple[Episode, str, dict[str, Any], list[str]]:
     """Cut the resampled frames into an exploration (400) or demonstration (2400) episode.
 
     Returns (episode, kind, split description, notes). `explore_start`/`demo_start` are seconds
@@ -199,7 +201,7 @@ def split_frames(
     if n > end:
         notes.append(f"dropped {n - end} frames ({(n - end) / FPS:.2f} s) after the {kind} episode")
 
-    def cut(a: np.ndarray) -> np.ndarray:
+    def cut(a: npt.NDArray[Any]) -> npt.NDArray[Any]:
         return np.concatenate([a[s:t] for s, t in parts])
 
     state = cut(res.state)

@@ -6,9 +6,10 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.episode import (
     FPS,
@@ -35,14 +36,18 @@ from hapticlog.mcap.ros_topics import (
     PHASE_TOPIC,
 )
 
+if TYPE_CHECKING:
+    from mcap.records import Schema
+    from mcap_ros2.writer import Writer
+
 # -- writing ------------------------------------------------------------------------------------
 
 
-def _header(t_ns: int, frame_id: str) -> dict:
+def _header(t_ns: int, frame_id: str) -> dict[str, Any]:
     return {"stamp": {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000}, "frame_id": frame_id}
 
 
-def _pose(t_ns: int, frame_id: str, p: np.ndarray) -> dict:
+def _pose(t_ns: int, frame_id: str, p: npt.NDArray[np.float64]) -> dict[str, Any]:
     return {
         "header": _header(t_ns, frame_id),
         "pose": {
@@ -74,7 +79,7 @@ def offered_qos_profiles() -> str:
     return dump_qos_v8([qos])
 
 
-def _register_channels(writer, schemas: dict[str, Any]) -> None:
+def _register_channels(writer: Writer, schemas: dict[str, Schema]) -> None:
     """Register each topic's channel with its QoS metadata before the first message:
     mcap_ros2's Writer registers channels on first use without metadata and has no argument for
     it, so its channel table (`_channel_ids`, topic -> id) is filled here the way it fills it."""
@@ -85,7 +90,7 @@ def _register_channels(writer, schemas: dict[str, Any]) -> None:
         )
 
 
-def check_start_ns(start_ns, frames: int) -> None:
+def check_start_ns(start_ns: object, frames: int) -> None:
     """Refuse a start stamp that is not a positive integer or puts the last frame past what a
     ROS 2 stamp can hold (int32 seconds: 2038-01-19)."""
     if isinstance(start_ns, bool) or not isinstance(start_ns, (int, np.integer)):
@@ -160,7 +165,7 @@ def episode_to_bag(
                         (pose_topic, pose_schema),
                         (command_topic, pose_schema),
                     )
-                    if t
+                    if t and sch is not None  # no string schema without a phase topic
                 },
             )
             # every value JSON text (MCAP metadata maps strings to strings): numbers, names, records
