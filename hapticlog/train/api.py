@@ -13,14 +13,18 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal, overload
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.errors import HapticlogError
 
 if TYPE_CHECKING:
-    pass
+    from torch import Tensor
+
+    from lerobot_policy_haptic_lfd import HapticLfdPolicy
+    from lerobot_policy_haptic_lfd.processor_haptic_lfd import PostPipeline, PrePipeline
 from hapticlog.train.checkpoints import (
     as_forces,
     as_motion,
@@ -36,7 +40,15 @@ from hapticlog.train.checkpoints import (
 from hapticlog.train.core import init_policies, lfd_core, pretrain_core, torch_threads
 
 
-def scale_batch(pre, forces: np.ndarray, motion: np.ndarray | None = None):
+@overload
+def scale_batch(pre: PrePipeline, forces: npt.NDArray[np.float32], motion: None = None) -> tuple[Tensor, None]: ...
+@overload
+def scale_batch(
+    pre: PrePipeline, forces: npt.NDArray[np.float32], motion: npt.NDArray[np.float32]
+) -> tuple[Tensor, Tensor]: ...
+def scale_batch(
+    pre: PrePipeline, forces: npt.NDArray[np.float32], motion: npt.NDArray[np.float32] | None = None
+) -> tuple[Tensor, Tensor | None]:
     """Raw explorations (and motions) through a haptic_lfd pre-processor: the scaled wrench
     (N, 2400) and motion (N, 6000) as float32 tensors (motion None when not given)."""
     import torch
@@ -54,7 +66,7 @@ def scale_batch(pre, forces: np.ndarray, motion: np.ndarray | None = None):
 # Step 1
 # ------------------------------------------------------------------------------------------------
 def pretrain(
-    forces: np.ndarray,
+    forces: npt.NDArray[np.floating[Any]],
     out_dir: str | Path,
     epochs: int | None = None,
     seed: int = 0,
@@ -93,7 +105,7 @@ def check_seeds(seeds: Sequence[int]) -> None:
 
 
 def pretrain_batched(
-    forces_list: Sequence[np.ndarray],
+    forces_list: Sequence[npt.NDArray[np.floating[Any]]],
     out_dirs: Sequence[str | Path],
     seeds: Sequence[int],
     *,
@@ -126,10 +138,10 @@ def pretrain_batched(
 
     stats, scaled = [], []
     for f in forces_list:
-        st = call_plugin(lambda f=f: plugin.compute_stats(config, forces=f))
+        st = call_plugin(plugin.compute_stats, config, forces=f)
         pre, _ = plugin.make_haptic_lfd_pre_post_processors(config, dataset_stats=st)
         stats.append(st)
-        scaled.append(call_plugin(lambda pre=pre, f=f: scale_batch(pre, f)[0]))
+        scaled.append(call_plugin(scale_batch, pre, f)[0])
 
     groups: dict[int, list[int]] = {}
     for k, f in enumerate(forces_list):
@@ -164,8 +176,8 @@ def pretrain_batched(
 # ------------------------------------------------------------------------------------------------
 def train_lfd(
     encoder_dir: str | Path | None,
-    demo_forces: np.ndarray,
-    demo_motion: np.ndarray,
+    demo_forces: npt.NDArray[np.floating[Any]],
+    demo_motion: npt.NDArray[np.floating[Any]],
     out_dir: str | Path,
     epochs: int | None = None,
     seed: int = 0,
@@ -193,10 +205,46 @@ def train_lfd(
     )[0]
 
 
+@overload
 def train_lfd_batched(
     encoder_dirs: Sequence[str | Path | None],
-    demo_forces_list: Sequence[np.ndarray],
-    demo_motion_list: Sequence[np.ndarray],
+    demo_forces_list: Sequence[npt.NDArray[np.floating[Any]]],
+    demo_motion_list: Sequence[npt.NDArray[np.floating[Any]]],
+    out_dirs: Sequence[str | Path] | None,
+    seeds: Sequence[int],
+    *,
+    epochs: int | None = None,
+    lr: float | None = None,
+    config_overrides: dict[str, Any] | None = None,
+    progress: bool = True,
+    save: Literal[True] = True,
+    threads: int | None = 1,
+    overwrite: bool = True,
+) -> list[Path]: ...
+
+
+@overload
+def train_lfd_batched(
+    encoder_dirs: Sequence[str | Path | None],
+    demo_forces_list: Sequence[npt.NDArray[np.floating[Any]]],
+    demo_motion_list: Sequence[npt.NDArray[np.floating[Any]]],
+    out_dirs: Sequence[str | Path] | None,
+    seeds: Sequence[int],
+    *,
+    epochs: int | None = None,
+    lr: float | None = None,
+    config_overrides: dict[str, Any] | None = None,
+    progress: bool = True,
+    save: Literal[False],
+    threads: int | None = 1,
+    overwrite: bool = True,
+) -> list[HapticLfdPolicy]: ...
+
+
+def train_lfd_batched(
+    encoder_dirs: Sequence[str | Path | None],
+    demo_forces_list: Sequence[npt.NDArray[np.floating[Any]]],
+    demo_motion_list: Sequence[npt.NDArray[np.floating[Any]]],
     out_dirs: Sequence[str | Path] | None,
     seeds: Sequence[int],
     *,
@@ -207,7 +255,7 @@ def train_lfd_batched(
     save: bool = True,
     threads: int | None = 1,
     overwrite: bool = True,
-):
+) -> list[Path] | list[HapticLfdPolicy]:
     """K independent step-2 trainings in one loop (model k: encoder_dirs[k], its demonstrations,
     seeds[k]). Either every encoder_dir is a checkpoint (frozen encoders) or every one is None (the
     joint baseline). Demonstration counts may differ: shorter sets are padded and masked out of
@@ -236,7 +284,7 @@ def train_lfd_batched(
         policies = init_policies(config, seeds)
         base_configs = [config] * K
     else:
-        cache: dict[str, tuple] = {}
+        cache: dict[str, tuple[HapticLfdPolicy, PrePipeline, PostPipeline]] = {}
         checkpoints = [d for d in encoder_dirs if d is not None]  # all of them: not joint
         for k, d in enumerate(checkpoints):
             key = str(Path(d).resolve())
@@ -245,11 +293,8 @@ def train_lfd_batched(
             enc, enc_pre, _ = cache[key]
             if enc.config.stage not in ("pretrain", "lfd"):
                 raise HapticlogError(f"{d} is a {enc.config.stage!r} checkpoint, not a pre-trained haptic encoder")
-            cfg = call_plugin(
-                lambda enc=enc: plugin.HapticLfdConfig(
-                    **{**config_kwargs(enc.config), **(config_overrides or {}), "device": "cpu"}
-                )
-            )
+            fields = {**config_kwargs(enc.config), **(config_overrides or {}), "device": "cpu"}
+            cfg = call_plugin(plugin.HapticLfdConfig, **fields)
             # Same initial motion decoder as a fresh model with this seed; pre-trained encoder
             # and haptic decoder copied bit for bit.
             p = init_policies(cfg, [seeds[k]])[0]
@@ -270,18 +315,20 @@ def train_lfd_batched(
     if epochs < 1:
         raise HapticlogError("epochs must be at least 1")
 
-    xs, ys, ns = [], [], []
+    xs: list[Tensor] = []
+    ys: list[Tensor] = []
+    ns: list[int] = []
     for k in range(K):
         f = as_forces(demo_forces_list[k], config, "demonstration exploration wrench")
         m = as_motion(demo_motion_list[k], config, len(f))
         if joint:
-            st = call_plugin(lambda f=f, m=m: plugin.compute_stats(config, forces=f, motion=m))
+            st = call_plugin(plugin.compute_stats, config, forces=f, motion=m)
             stats.append(st)
         else:
             st = stats[k]
-            st.update(call_plugin(lambda m=m: plugin.compute_stats(config, motion=m)))
+            st.update(call_plugin(plugin.compute_stats, config, motion=m))
         pre, _ = plugin.make_haptic_lfd_pre_post_processors(config, dataset_stats=st)
-        x, y = call_plugin(lambda pre=pre, f=f, m=m: scale_batch(pre, f, m))
+        x, y = call_plugin(scale_batch, pre, f, m)
         xs.append(x)
         ys.append(y)
         ns.append(len(f))

@@ -11,11 +11,13 @@ import os
 import secrets
 import shutil
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.dataset.files import (
     fsync_dir as _fsync,  # opens read-only and fsyncs: files too
@@ -24,7 +26,10 @@ from hapticlog.dataset.files import refuse_inside_dataset
 from hapticlog.errors import HapticlogError
 
 if TYPE_CHECKING:
-    pass
+    from torch import Tensor
+
+    from lerobot_policy_haptic_lfd import HapticLfdConfig, HapticLfdPolicy
+    from lerobot_policy_haptic_lfd.processor_haptic_lfd import HapticMinMaxScaleStep, PostPipeline, PrePipeline
 
 
 LOSS_HISTORY_FILE = "loss_history.json"
@@ -34,34 +39,35 @@ LOSS_CURVE_FILE = "loss_curve.png"
 # ------------------------------------------------------------------------------------------------
 # Input checks (HapticlogError with one sentence)
 # ------------------------------------------------------------------------------------------------
-def load_plugin():
+def load_plugin() -> ModuleType:
     import lerobot_policy_haptic_lfd as plugin
 
     return plugin
 
 
-def as_forces(forces: Any, config, what: str = "exploration wrench") -> np.ndarray:
+def as_forces(forces: Any, config: HapticLfdConfig, what: str = "exploration wrench") -> npt.NDArray[np.float32]:
     if np.ndim(forces) != 3:  # training takes episode batches only, never one bare episode
         raise HapticlogError(
             f"{what} must have shape (episodes, {config.exploration_frames}, "
             f"{config.force_channels}), got {np.shape(forces)}"
         )
-    return call_plugin(lambda: load_plugin().check_exploration(forces, config, what)).astype(np.float32, copy=False)
+    checked: npt.NDArray[Any] = call_plugin(lambda: load_plugin().check_exploration(forces, config, what))
+    return checked.astype(np.float32, copy=False)
 
 
-def as_motion(motion: Any, config, n: int) -> np.ndarray:
+def as_motion(motion: Any, config: HapticLfdConfig, n: int) -> npt.NDArray[np.float32]:
     if np.ndim(motion) != 3:
         raise HapticlogError(
             f"demonstrated motion must have shape (episodes, {config.motion_frames}, "
             f"{config.motion_channels}), got {np.shape(motion)}"
         )
-    m = call_plugin(lambda: load_plugin().check_motion(motion, config, "demonstrated motion"))
+    m: npt.NDArray[Any] = call_plugin(lambda: load_plugin().check_motion(motion, config, "demonstrated motion"))
     if m.shape[0] != n:
         raise HapticlogError(f"{n} demonstration explorations but {m.shape[0]} demonstrated motions")
     return m.astype(np.float32, copy=False)
 
 
-def load_checkpoint(path: str | Path):
+def load_checkpoint(path: str | Path) -> tuple[HapticLfdPolicy, PrePipeline, PostPipeline]:
     """(policy, preprocessor, postprocessor) of a haptic_lfd checkpoint folder, on CPU, eval mode.
     The folder is verified first and nothing in it is executed (the plugin's load_checkpoint:
     allow-listed processor steps only, safetensors and JSON only); any defect is one
@@ -77,7 +83,7 @@ def load_checkpoint(path: str | Path):
     return policy, pre, post
 
 
-def minmax_step(pipeline):
+def minmax_step(pipeline: PrePipeline) -> HapticMinMaxScaleStep:
     plugin = load_plugin()
     from lerobot_policy_haptic_lfd.processor_haptic_lfd import HapticMinMaxScaleStep
 
@@ -139,7 +145,9 @@ def check_output_folder(out_dir: str | Path, overwrite: bool) -> Path:
     return out
 
 
-def check_output_folders(out_dirs: Sequence[str | Path], overwrite: bool, inputs: Sequence = ()) -> None:
+def check_output_folders(
+    out_dirs: Sequence[str | Path], overwrite: bool, inputs: Sequence[str | Path | None] = ()
+) -> None:
     resolved = [Path(d).resolve() for d in out_dirs]
     if len(set(resolved)) != len(resolved):
         raise HapticlogError("two models would be saved into the same output folder")
@@ -170,7 +178,12 @@ def _move_into_place(tmp: Path, out: Path) -> None:
 
 
 def save_checkpoint(
-    policy, stats, out_dir: Path, history: dict[str, Any], losses: dict[str, np.ndarray], overwrite: bool = True
+    policy: HapticLfdPolicy,
+    stats: dict[str, dict[str, Tensor]],
+    out_dir: Path,
+    history: dict[str, Any],
+    losses: dict[str, npt.NDArray[np.float32]],
+    overwrite: bool = True,
 ) -> Path:
     """Write the whole checkpoint into a hidden sibling folder, fsync it, then rename it to
     out_dir (see _move_into_place); on any error the partial folder is removed."""
@@ -205,7 +218,9 @@ def save_checkpoint(
     return out_dir
 
 
-def _write_hub_files(policy, folder: Path, history: dict[str, Any], losses: dict[str, np.ndarray]) -> None:
+def _write_hub_files(
+    policy: HapticLfdPolicy, folder: Path, history: dict[str, Any], losses: dict[str, npt.NDArray[np.float32]]
+) -> None:
     from lerobot_policy_haptic_lfd.hub_haptic_lfd import train_config_for, write_hub_files
 
     samples = history.get("explorations", history.get("demonstrations", 1))
@@ -220,7 +235,7 @@ def _write_hub_files(policy, folder: Path, history: dict[str, Any], losses: dict
     write_hub_files(policy, folder, cfg, training, {f"final {k}": float(v[-1]) for k, v in losses.items() if len(v)})
 
 
-def _plot(path: Path, losses: dict[str, np.ndarray], title: str) -> None:
+def _plot(path: Path, losses: dict[str, npt.NDArray[np.float32]], title: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -240,16 +255,16 @@ def _plot(path: Path, losses: dict[str, np.ndarray], title: str) -> None:
     plt.close(fig)
 
 
-def call_plugin(fn):
-    """Run fn turning the plugin's HapticLfdError into a HapticlogError."""
+def call_plugin[**P, T](fn: Callable[P, T], *args: P.args, **kwargs: P.kwargs) -> T:
+    """Run fn(*args, **kwargs) turning the plugin's HapticLfdError into a HapticlogError."""
     plugin = load_plugin()
     try:
-        return fn()
+        return fn(*args, **kwargs)
     except plugin.HapticLfdError as err:
         raise HapticlogError(str(err)) from None
 
 
-def config_kwargs(config) -> dict[str, Any]:
+def config_kwargs(config: HapticLfdConfig) -> dict[str, Any]:
     """Constructor keyword arguments reproducing a HapticLfdConfig (features and device aside)."""
     import dataclasses
 
@@ -257,7 +272,7 @@ def config_kwargs(config) -> dict[str, Any]:
     return {f.name: getattr(config, f.name) for f in dataclasses.fields(config) if f.init and f.name not in skip}
 
 
-def config_fields(config) -> dict[str, Any]:
+def config_fields(config: HapticLfdConfig) -> dict[str, Any]:
     """The fields that must agree between models trained together in step 2 (pre-training
     settings and bookkeeping may differ)."""
     return {

@@ -14,16 +14,22 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.errors import HapticlogError
 
 if TYPE_CHECKING:
-    pass
+    import torch
+    from threadpoolctl import threadpool_limits
+    from torch import Tensor
+    from tqdm.auto import tqdm
+
+    from lerobot_policy_haptic_lfd import HapticLfdConfig, HapticLfdPolicy
 from hapticlog.train.checkpoints import load_plugin
 
 _NOISE_CHUNK = 256  # steps of noise drawn at once per model (part of the reproducibility contract)
@@ -32,7 +38,7 @@ _NOISE_CHUNK = 256  # steps of noise drawn at once per model (part of the reprod
 # ------------------------------------------------------------------------------------------------
 # Batched core
 # ------------------------------------------------------------------------------------------------
-def _generator(seed: int, purpose: int):
+def _generator(seed: int, purpose: int) -> torch.Generator:
     import torch
 
     state = np.random.SeedSequence([int(seed) & 0xFFFFFFFF, purpose]).generate_state(2, dtype=np.uint32)
@@ -47,17 +53,17 @@ class _Noise:
 
     def __init__(
         self, seeds: Sequence[int], purpose: int, shape: tuple[int, ...], kind: str, rows: Sequence[int] | None = None
-    ):
+    ) -> None:
         self.gens = [_generator(s, purpose) for s in seeds]
         self.shape, self.kind = shape, kind
         self.rows = list(rows) if rows is not None else [shape[0]] * len(seeds)
-        self.buf = None
+        self.buf: Tensor | None = None
         self.pos = _NOISE_CHUNK
 
-    def next(self):
+    def next(self) -> Tensor:
         import torch
 
-        if self.pos == _NOISE_CHUNK:
+        if self.pos == _NOISE_CHUNK or self.buf is None:  # None only before the first chunk
             draw = torch.randn if self.kind == "normal" else torch.rand
             self.buf = torch.zeros(_NOISE_CHUNK, len(self.gens), *self.shape)
             for k, (g, r) in enumerate(zip(self.gens, self.rows, strict=True)):
@@ -68,7 +74,7 @@ class _Noise:
         return out  # (K, *shape)
 
 
-def init_policies(config, seeds: Sequence[int]):
+def init_policies(config: HapticLfdConfig, seeds: Sequence[int]) -> list[HapticLfdPolicy]:
     import torch
 
     plugin = load_plugin()
@@ -87,7 +93,7 @@ class StackedPolicies:
     backward gives each model exactly its own gradient; Adam, being element-wise, then updates
     the models independently."""
 
-    def __init__(self, policies, trainable: tuple[str, ...]):
+    def __init__(self, policies: Sequence[HapticLfdPolicy], trainable: tuple[str, ...]) -> None:
         import copy
 
         from torch.func import functional_call, stack_module_state, vmap
@@ -97,19 +103,24 @@ class StackedPolicies:
         template = copy.deepcopy(policies[0]).to("meta").train()  # structure only, no storage
         noise_type = load_plugin().LatentNoise
 
-        def one_model(params, batch, eps, u):
-            return functional_call(template, params, (batch,), {"noise": noise_type(eps, u), "reduction": "none"})
+        def one_model(
+            params: dict[str, Tensor], batch: dict[str, Tensor], eps: Tensor, u: Tensor
+        ) -> tuple[Tensor, dict[str, Tensor]]:
+            out: tuple[Tensor, dict[str, Tensor]] = functional_call(
+                template, params, (batch,), {"noise": noise_type(eps, u), "reduction": "none"}
+            )
+            return out
 
-        self._loss = vmap(one_model)
+        self._loss: Callable[..., tuple[Tensor, dict[str, Tensor]]] = vmap(one_model)
 
-    def trainable(self) -> list:
+    def trainable(self) -> list[Tensor]:
         return [t for t in self.params.values() if t.requires_grad]
 
-    def loss(self, batch: dict, eps, u):
+    def loss(self, batch: dict[str, Tensor], eps: Tensor, u: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
         """Per-model, per-sample loss (K, B) and loss terms of policy.forward(reduction="none")."""
         return self._loss(self.params, batch, eps, u)
 
-    def write_back(self, policies) -> None:
+    def write_back(self, policies: Sequence[HapticLfdPolicy]) -> None:
         import torch
 
         with torch.no_grad():
@@ -117,7 +128,7 @@ class StackedPolicies:
                 p.load_state_dict({name: t[k] for name, t in self.params.items()})
 
 
-def _progress(total: int, desc: str, enabled: bool):
+def _progress(total: int, desc: str, enabled: bool) -> tqdm:
     from tqdm.auto import tqdm
 
     return tqdm(total=total, desc=desc, disable=not enabled, mininterval=0.5, leave=False)
@@ -125,13 +136,13 @@ def _progress(total: int, desc: str, enabled: bool):
 
 @dataclass
 class _Result:
-    policies: list
-    history: np.ndarray  # (epochs, K) mean loss per epoch
-    parts: dict[str, np.ndarray]
+    policies: list[HapticLfdPolicy]
+    history: npt.NDArray[np.float32]  # (epochs, K) mean loss per epoch
+    parts: dict[str, npt.NDArray[np.float32]]
     seconds: float
 
 
-def _force_batch(config, x):
+def _force_batch(config: HapticLfdConfig, x: Tensor) -> Tensor:
     """(K, B, 2400) scaled explorations as the policy's (K, B, 400, 6) observation.force."""
     return x.reshape(*x.shape[:2], config.exploration_frames, config.force_channels)
 
@@ -144,7 +155,7 @@ class DivergedError(HapticlogError):
         self.model_index = model_index
 
 
-def _check_finite_loss(per_model, seeds, what: str, epoch: int, step: int) -> None:
+def _check_finite_loss(per_model: Tensor, seeds: Sequence[int], what: str, epoch: int, step: int) -> None:
     """Stop at the first NaN/inf loss: a diverged model must never be saved as a checkpoint."""
     import torch
 
@@ -158,7 +169,9 @@ def _check_finite_loss(per_model, seeds, what: str, epoch: int, step: int) -> No
         )
 
 
-def pretrain_core(config, x, seeds, epochs: int, batch_size: int, lr: float, progress: bool) -> _Result:
+def pretrain_core(
+    config: HapticLfdConfig, x: Tensor, seeds: Sequence[int], epochs: int, batch_size: int, lr: float, progress: bool
+) -> _Result:
     """x: (K, M, 2400) scaled explorations (same M for every model)."""
     import torch
 
@@ -192,7 +205,7 @@ def pretrain_core(config, x, seeds, epochs: int, batch_size: int, lr: float, pro
                 per_model = per_sample.mean(-1)  # (K,)
                 _check_finite_loss(per_model.detach(), seeds, "pre-training", e, e * n_batches + i)
                 opt.zero_grad(set_to_none=True)
-                per_model.sum().backward()
+                per_model.sum().backward()  # type: ignore[no-untyped-call, unused-ignore]  # torch's Tensor.backward is unannotated
                 opt.step()
                 with torch.no_grad():
                     ep_loss += per_model.detach() * B
@@ -206,17 +219,17 @@ def pretrain_core(config, x, seeds, epochs: int, batch_size: int, lr: float, pro
 
 
 def lfd_core(
-    config,
-    policies,
-    x,
-    y,
-    weight,
-    seeds,
+    config: HapticLfdConfig,
+    policies: list[HapticLfdPolicy],
+    x: Tensor,
+    y: Tensor,
+    weight: Tensor,
+    seeds: Sequence[int],
     epochs: int,
     lr: float,
     joint: bool,
     progress: bool,
-    posteriors=None,
+    posteriors: Tensor | None = None,
 ) -> _Result:
     """x: (K, N, 2400) scaled explorations, y: (K, N, 6000) scaled motions, weight: (K, N) 1 for a
     real demonstration and 0 for padding (padded rows get zero weight in each model's mean).
@@ -254,7 +267,7 @@ def lfd_core(
             per_sample, _ = model.loss(batch, eps_noise.next(), drop_noise.next())
             loss = (per_sample * mean_weight).sum(-1)  # (K,)
             opt.zero_grad(set_to_none=True)
-            loss.sum().backward()
+            loss.sum().backward()  # type: ignore[no-untyped-call, unused-ignore]  # torch's Tensor.backward is unannotated
             opt.step()
             hist[e] = loss.detach()
             if (e + 1) % update_every == 0 or e + 1 == epochs:
@@ -279,11 +292,11 @@ class torch_threads:
     local pool, a Ray worker that Ray starts with OMP_NUM_THREADS=1) must all run under the same
     count (issue 22: PCA and RidgeCV differed in the 7th digit between the driver and a Ray worker)."""
 
-    def __init__(self, n: int | None):
+    def __init__(self, n: int | None) -> None:
         self.n = n
-        self._limits = None
+        self._limits: threadpool_limits | None = None
 
-    def __enter__(self):
+    def __enter__(self) -> torch_threads:
         import torch
         from threadpoolctl import threadpool_limits
 
@@ -293,7 +306,7 @@ class torch_threads:
             self._limits = threadpool_limits(limits=self.n)
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         import torch
 
         if self._limits is not None:

@@ -6,7 +6,11 @@ one child per role: `comparison/wrench/fz/reference`, `comparison/wrench/fz/gene
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Any
+
 import numpy as np
+import numpy.typing as npt
 import rerun as rr
 
 from hapticlog.episode import WRENCH_NAMES, Episode
@@ -127,7 +131,9 @@ def log_comparison(
     return metrics
 
 
-def write_force_profiles(rrd_path, profiles: dict[str, np.ndarray], colors: dict[str, tuple[int, int, int]]) -> None:
+def write_force_profiles(
+    rrd_path: str | Path, profiles: dict[str, npt.NDArray[np.floating[Any]]], colors: dict[str, tuple[int, int, int]]
+) -> None:
     """One .rrd of normal-force profiles, `profiles["split/model/sponge"]` each an (n,) fz series at
     100 Hz, drawn as `profiles/<split>/<sponge>/<model>` (the study's replicate-0 profiles)."""
     from hapticlog.viz.stream import finish, make_recording

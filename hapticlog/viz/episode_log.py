@@ -27,7 +27,10 @@ Entity layout of `log_episode(rec, ep, sponge, prefix="episode")`:
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+import numpy.typing as npt
 import rerun as rr
 
 from hapticlog.episode import FPS, PHASES, WRENCH_NAMES, Episode
@@ -62,7 +65,7 @@ PATH_RADIUS = 0.0015
 POINT_RADIUS = 0.006
 
 
-def phase_runs(phase: np.ndarray) -> list[tuple[int, int, int]]:
+def phase_runs(phase: npt.NDArray[np.integer[Any]]) -> list[tuple[int, int, int]]:
     """Contiguous runs of one phase as (phase index, start frame, stop frame), stop exclusive."""
     phase = np.asarray(phase)
     if len(phase) == 0:
@@ -84,7 +87,7 @@ def blend_color(color: tuple[int, ...], towards: tuple[int, int, int], amount: f
 def log_series(
     rec: rr.RecordingStream,
     path: str,
-    values: np.ndarray,
+    values: npt.ArrayLike,
     indexes: list[rr.TimeColumn],
     *,
     name: str,
@@ -103,13 +106,19 @@ def log_series(
 
 
 def log_moving_point(
-    rec: rr.RecordingStream, path: str, positions: np.ndarray, indexes: list[rr.TimeColumn], color
+    rec: rr.RecordingStream,
+    path: str,
+    positions: npt.NDArray[np.floating[Any]],
+    indexes: list[rr.TimeColumn],
+    color: tuple[int, ...],
 ) -> None:
     rec.log(path, rr.Points3D.from_fields(radii=POINT_RADIUS, colors=[color]), static=True)
     rec.send_columns(path, indexes=indexes, columns=rr.Points3D.columns(positions=positions))
 
 
-def log_strip(rec: rr.RecordingStream, path: str, strips: list[np.ndarray], color, label: str) -> None:
+def log_strip(
+    rec: rr.RecordingStream, path: str, strips: list[npt.NDArray[np.floating[Any]]], color: tuple[int, ...], label: str
+) -> None:
     rec.log(
         path,
         rr.LineStrips3D(strips, radii=PATH_RADIUS, colors=[color] * len(strips), labels=[label] * len(strips)),
@@ -117,7 +126,7 @@ def log_strip(rec: rr.RecordingStream, path: str, strips: list[np.ndarray], colo
     )
 
 
-def table_box(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def table_box(xy: npt.NDArray[np.floating[Any]]) -> tuple[npt.NDArray[np.floating[Any]], npt.NDArray[np.floating[Any]]]:
     """(centre xy, half extents xy) of the drawn table: the simulated footprint, grown to keep
     TABLE_MARGIN around every point of `xy` (N, 2)."""
     centre, half = np.array(TABLE_CENTRE_XY), np.array(TABLE_HALF_EXTENTS)
@@ -126,7 +135,7 @@ def table_box(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (lo + hi) / 2, (hi - lo) / 2
 
 
-def log_table(rec: rr.RecordingStream, path: str, xy: np.ndarray, table_height: float) -> None:
+def log_table(rec: rr.RecordingStream, path: str, xy: npt.NDArray[np.floating[Any]], table_height: float) -> None:
     center, half = table_box(xy)
     rec.log(
         path,
@@ -217,7 +226,7 @@ def _log_phases(rec: rr.RecordingStream, prefix: str, episode: Episode, start_fr
     )
 
 
-def _wipe_strips(episode: Episode) -> list[np.ndarray]:
+def _wipe_strips(episode: Episode) -> list[npt.NDArray[np.floating[Any]]]:
     wipe = PHASES.index("wipe")
     return [episode.state[s:e] for p, s, e in phase_runs(episode.phase) if p == wipe]
 

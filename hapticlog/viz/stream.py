@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 import rerun as rr
 import rerun.blueprint as rrb
 
@@ -124,7 +125,7 @@ def finish(rec: rr.RecordingStream) -> None:
     rec.disconnect()
 
 
-def timestamp_ns(frames) -> np.ndarray:
+def timestamp_ns(frames: npt.ArrayLike) -> npt.NDArray[np.int64]:
     """The `timestamp` of frames, in ns, as LeRobot's viewer logs it: the dataset's timestamp column
     (float32 frame / FPS: hapticlog.dataset.writer, as LeRobot's own writer) given to rerun as float
     seconds, which rerun turns into round(1e9 s) ns (rerun.time.to_nanos_since_epoch). So frame k
@@ -141,7 +142,7 @@ def time_indexes(n: int, start_frame: int = 0) -> list[rr.TimeColumn]:
     return indexes_at(frames)
 
 
-def indexes_at(frames: np.ndarray) -> list[rr.TimeColumn]:
+def indexes_at(frames: npt.ArrayLike) -> list[rr.TimeColumn]:
     frames = np.asarray(frames, dtype=np.int64)
     return [
         rr.TimeColumn(FRAME_INDEX_TIMELINE, sequence=frames),
