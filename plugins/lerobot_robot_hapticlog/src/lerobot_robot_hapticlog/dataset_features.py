@@ -31,6 +31,9 @@ from __future__ import annotations
 
 import functools
 import sys
+from collections.abc import Callable
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 from lerobot.datasets import pipeline_features
@@ -44,8 +47,12 @@ from hapticlog.sponges import SPONGE_NAMES
 HAPTICLOG_GROUPS = {FORCE_KEY: WRENCH_NAMES, STATE_KEY: POSITION_NAMES, SPONGE_KEY: SPONGE_NAMES}
 _ARM_KEYS = frozenset(name for names in HAPTICLOG_GROUPS.values() for name in names)
 
+Features = dict[str, dict[str, Any]]  # a LeRobot feature set: {key: {"dtype", "shape", "names", ...}}
+HwToFeatures = Callable[[dict[str, Any], str, bool], Features]  # pipeline_features.hw_to_dataset_features
+BuildFrame = Callable[[Features, dict[str, Any], str], dict[str, Any]]  # lerobot_record.build_dataset_frame
 
-def _grouped(original, hw_features: dict, prefix: str, use_video: bool = True) -> dict:
+
+def _grouped(original: HwToFeatures, hw_features: dict[str, Any], prefix: str, use_video: bool = True) -> Features:
     scalars = {k for k, v in hw_features.items() if v is float}
     if prefix != OBS_STR or scalars != _ARM_KEYS:
         return original(hw_features, prefix, use_video)
@@ -59,7 +66,7 @@ def _grouped(original, hw_features: dict, prefix: str, use_video: bool = True) -
     return out
 
 
-def _labelled(original, ds_features: dict, values: dict, prefix: str) -> dict:
+def _labelled(original: BuildFrame, ds_features: Features, values: dict[str, Any], prefix: str) -> dict[str, Any]:
     frame = original(ds_features, values, prefix)
     spec = ds_features.get(SPONGE_KEY)
     names = spec.get("names") if isinstance(spec, dict) else None
@@ -69,14 +76,14 @@ def _labelled(original, ds_features: dict, values: dict, prefix: str) -> dict:
     return frame
 
 
-def _record_modules() -> list:
+def _record_modules() -> list[ModuleType]:
     """lerobot-record's module(s), if loaded: its console script imports it before LeRobot imports
     the plugins; `python -m` runs it as __main__. Empty in every other program."""
     modules = (sys.modules.get(name) for name in ("lerobot.scripts.lerobot_record", "__main__"))
     return [m for m in modules if m is not None and callable(getattr(m, "record_loop", None))]
 
 
-def install_frame_label(module) -> None:
+def install_frame_label(module: ModuleType) -> None:
     """Idempotent: wrap `build_dataset_frame` in lerobot-record's `module` once."""
     require(module, "build_dataset_frame")
     current = module.build_dataset_frame
@@ -84,7 +91,7 @@ def install_frame_label(module) -> None:
         return
     wrapped = functools.wraps(current)(functools.partial(_labelled, current))
     wrapped._hapticlog_label = True  # type: ignore[attr-defined]
-    module.build_dataset_frame = wrapped
+    module.build_dataset_frame = wrapped  # type: ignore[attr-defined]  # set on LeRobot's module
 
 
 def install_feature_groups() -> None:
@@ -98,5 +105,5 @@ def install_feature_groups() -> None:
     if getattr(current, "_hapticlog_groups", False):
         return
     wrapped = functools.wraps(current)(functools.partial(_grouped, current))
-    wrapped._hapticlog_groups = True
+    wrapped._hapticlog_groups = True  # type: ignore[attr-defined]
     pipeline_features.hw_to_dataset_features = wrapped

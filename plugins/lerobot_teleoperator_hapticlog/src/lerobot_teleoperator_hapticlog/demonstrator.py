@@ -26,8 +26,10 @@ returns the arm's measured position (the person is the controller); see docs/ler
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 from lerobot.teleoperators.config import TeleoperatorConfig
 from lerobot.teleoperators.teleoperator import Teleoperator
 
@@ -36,20 +38,20 @@ from hapticlog.errors import HapticlogError
 from hapticlog.record.demonstrator import DemonstratorConfig, SimulatedDemonstrator
 from hapticlog.record.exploration import advance_exploration, lift_targets
 from hapticlog.robots.protocol import NeedsNoCalibration
-from hapticlog.robots.pybullet_iiwa import connected_arm
+from hapticlog.robots.pybullet_iiwa import PyBulletIiwa, connected_arm
 
 from .episode_end import end_episode
 
 
 @TeleoperatorConfig.register_subclass("hapticlog_demonstrator")
 @dataclasses.dataclass(kw_only=True)
-class HapticlogDemonstratorConfig(TeleoperatorConfig, DemonstratorConfig):
+class HapticlogDemonstratorConfig(TeleoperatorConfig, DemonstratorConfig):  # type: ignore[misc, unused-ignore]  # LeRobot is untyped
     """Every hapticlog DemonstratorConfig field is a `--teleop.<field>` option (seed, radius, ...)."""
 
     explore: bool = True  # command the exploration (frames 0-399) before the wipe
 
 
-class ExploringOperator(NeedsNoCalibration, Teleoperator):
+class ExploringOperator(NeedsNoCalibration, Teleoperator):  # type: ignore[misc, unused-ignore]  # LeRobot is untyped
     """The episode protocol both hapticlog operators share: take the one connected arm (started at
     contact), command the exploration (frames 0-399), lift clear (not recorded), then whatever
     `_start_wipe` / `_wipe_target(i)` say for frames 400-2399, then hold still. lerobot-record's
@@ -58,33 +60,40 @@ class ExploringOperator(NeedsNoCalibration, Teleoperator):
 
     last_frame = DEMO_FRAMES
 
-    def __init__(self, config):
+    def __init__(self, config: TeleoperatorConfig) -> None:
         super().__init__(config)
         self.config = config
         self._connected = False
-        self._arm = None
+        self._arm: PyBulletIiwa | None = None
         self._frame = 0
-        self._target: np.ndarray | None = None
+        self._target: npt.NDArray[np.float64] = np.full(3, np.nan)  # the contact start, from _take_arm
         self._z_contact = 0.0
         self._wiping = False
 
     @property
-    def action_features(self) -> dict:
+    def action_features(self) -> dict[str, type]:
         return dict.fromkeys(POSITION_NAMES, float)
 
     @property
-    def feedback_features(self) -> dict:
+    def feedback_features(self) -> dict[str, type]:
         return {}
 
     @property
     def is_connected(self) -> bool:
         return self._connected
 
+    @property
+    def arm(self) -> PyBulletIiwa:
+        """The arm taken at the first get_action()."""
+        if self._arm is None:
+            raise HapticlogError(f"{self.name}: no arm yet; the first get_action() takes it")
+        return self._arm
+
     def connect(self, calibrate: bool = True) -> None:
         # The arm is found at the first get_action(): LeRobot connects the teleoperator first.
         self._connected = True
 
-    def send_feedback(self, feedback: dict) -> None:
+    def send_feedback(self, feedback: dict[str, Any]) -> None:
         pass
 
     def disconnect(self) -> None:
@@ -104,10 +113,10 @@ class ExploringOperator(NeedsNoCalibration, Teleoperator):
     def _explores(self) -> bool:
         return True
 
-    def _send(self, target) -> dict:
+    def _send(self, target: npt.ArrayLike) -> dict[str, float]:
         """Move the arm directly, between recorded frames (the lift, an approach), and measure."""
-        self._arm.send_action(dict(zip(POSITION_NAMES, np.asarray(target, dtype=float).tolist(), strict=True)))
-        return self._arm.get_observation()
+        self.arm.send_action(dict(zip(POSITION_NAMES, np.asarray(target, dtype=float).tolist(), strict=True)))
+        return self.arm.get_observation()
 
     def _lift(self) -> None:
         for target in lift_targets(self._target, self._z_contact):  # as hapticlog.record.exploration.explore
@@ -119,7 +128,7 @@ class ExploringOperator(NeedsNoCalibration, Teleoperator):
     def _start_wipe(self) -> None:
         raise NotImplementedError
 
-    def _wipe_target(self, i: int) -> np.ndarray:
+    def _wipe_target(self, i: int) -> npt.ArrayLike:
         raise NotImplementedError
 
     def _after_wipe(self) -> None:
@@ -149,6 +158,7 @@ class ExploringOperator(NeedsNoCalibration, Teleoperator):
 class HapticlogDemonstrator(ExploringOperator):
     config_class = HapticlogDemonstratorConfig
     name = "hapticlog_demonstrator"
+    config: HapticlogDemonstratorConfig
 
     def _explores(self) -> bool:
         return self.config.explore
@@ -156,9 +166,9 @@ class HapticlogDemonstrator(ExploringOperator):
     def _start_wipe(self) -> None:
         if self.config.explore:
             self._lift()
-        obs = self._arm.get_observation()
+        obs = self.arm.get_observation()
         fields = {f.name: getattr(self.config, f.name) for f in dataclasses.fields(DemonstratorConfig)}
         self._hand = SimulatedDemonstrator(DemonstratorConfig(**fields), (obs["x"], obs["y"], obs["z"]))
 
-    def _wipe_target(self, i: int) -> np.ndarray:
-        return self._hand(self._arm.felt())
+    def _wipe_target(self, i: int) -> tuple[float, float, float]:
+        return self._hand(self.arm.felt())

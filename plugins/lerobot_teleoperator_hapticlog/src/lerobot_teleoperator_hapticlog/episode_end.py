@@ -16,13 +16,17 @@ from __future__ import annotations
 
 import functools
 import sys
+from collections.abc import Callable
+from types import ModuleType
 
-_EVENTS: list[dict] = []  # the events dict of the running lerobot-record, once it made one
+Events = dict[str, bool]  # lerobot-record's keyboard flags: exit_early, rerecord_episode, stop_recording
+
+_EVENTS: list[Events] = []  # the events dict of the running lerobot-record, once it made one
 
 
-def _remembering(original):
+def _remembering[**P](original: Callable[P, tuple[object, Events]]) -> Callable[P, tuple[object, Events]]:
     @functools.wraps(original)
-    def init_keyboard_listener(*args, **kwargs):
+    def init_keyboard_listener(*args: P.args, **kwargs: P.kwargs) -> tuple[object, Events]:
         listener, events = original(*args, **kwargs)
         _EVENTS[:] = [events]
         return listener, events
@@ -31,7 +35,7 @@ def _remembering(original):
     return init_keyboard_listener
 
 
-def record_modules() -> list:
+def record_modules() -> list[ModuleType]:
     """lerobot-record's module(s), if loaded: its console script imports it before LeRobot imports
     the plugins; `python -m` runs it as __main__. Empty in every other program."""
     modules = (sys.modules.get(name) for name in ("lerobot.scripts.lerobot_record", "__main__"))

@@ -20,27 +20,33 @@ Why not lerobot-rollout: in 0.6.1 it hands the policy only a robot's `.pos`/`.ve
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 from lerobot.teleoperators.config import TeleoperatorConfig
 
 from hapticlog.episode import EXPLORATION_FRAMES, WRENCH_NAMES
 from hapticlog.errors import HapticlogError
+from hapticlog.limits import SafetyLimits
+from hapticlog.robots.pybullet_iiwa import PyBulletIiwa
 
 from .demonstrator import ExploringOperator
 
 
 @TeleoperatorConfig.register_subclass("hapticlog_policy")
 @dataclasses.dataclass(kw_only=True)
-class HapticlogPolicyConfig(TeleoperatorConfig):
+class HapticlogPolicyConfig(TeleoperatorConfig):  # type: ignore[misc, unused-ignore]  # LeRobot is untyped
     policy: str = ""  # a trained haptic_lfd checkpoint folder (hapticlog train lfd, lerobot-train)
 
 
 class HapticlogPolicy(ExploringOperator):
     config_class = HapticlogPolicyConfig
     name = "hapticlog_policy"
+    config: HapticlogPolicyConfig
 
-    def __init__(self, config: HapticlogPolicyConfig):
+    def __init__(self, config: HapticlogPolicyConfig) -> None:
         if not config.policy:
             raise HapticlogError("hapticlog_policy: pass --teleop.policy=DIR, a trained haptic_lfd checkpoint")
         super().__init__(config)
@@ -48,7 +54,7 @@ class HapticlogPolicy(ExploringOperator):
         self._stopped = False
 
     def _on_exploration_frame(self, i: int) -> None:
-        obs = self._arm.get_observation()
+        obs = self.arm.get_observation()
         self._forces[i] = [obs[k] for k in WRENCH_NAMES]
 
     def _start_wipe(self) -> None:
@@ -57,24 +63,24 @@ class HapticlogPolicy(ExploringOperator):
 
         self._lift()
         self._motion = policy_motion(self.config.policy, self._forces)
-        self._limits = default_limits(self._arm)
-        _, approach = plan_motion(self._arm, self._motion, self._limits)  # SafetyError before moving
+        self._limits = default_limits(self.arm)
+        _, approach = plan_motion(self.arm, self._motion, self._limits)  # SafetyError before moving
         self._monitor = ForceMonitor(self._limits)
         for j, target in enumerate(approach):
             if self._monitor.check(self._send(target), j, "approach") is not None:
                 self._stop(hold_and_lift)
                 return
 
-    def _stop(self, hold_and_lift) -> None:
-        hold_and_lift(self._arm, self._limits)
+    def _stop(self, hold_and_lift: Callable[[PyBulletIiwa, SafetyLimits], object]) -> None:
+        hold_and_lift(self.arm, self._limits)
         self._stopped = True
-        obs = self._arm.get_observation()
+        obs = self.arm.get_observation()
         self._hold = np.array([obs["x"], obs["y"], obs["z"]])
 
-    def _wipe_target(self, i: int) -> np.ndarray:
+    def _wipe_target(self, i: int) -> npt.NDArray[np.floating[Any]]:
         from hapticlog.replay.safety import hold_and_lift
 
-        if not self._stopped and i > 0 and self._monitor.check(self._arm.get_observation(), i - 1, "playback"):
+        if not self._stopped and i > 0 and self._monitor.check(self.arm.get_observation(), i - 1, "playback"):
             self._stop(hold_and_lift)
         return self._hold if self._stopped else self._motion[i]
 
@@ -82,9 +88,9 @@ class HapticlogPolicy(ExploringOperator):
         from hapticlog.replay.safety import hold_and_lift
 
         if not self._stopped:  # the last frame's measurement, then the retreat
-            if self._monitor.check(self._arm.get_observation(), len(self._motion) - 1, "playback") is None:
-                hold_and_lift(self._arm, dataclasses.replace(self._limits, hold_frames=0))
+            if self._monitor.check(self.arm.get_observation(), len(self._motion) - 1, "playback") is None:
+                hold_and_lift(self.arm, dataclasses.replace(self._limits, hold_frames=0))
             else:
-                hold_and_lift(self._arm, self._limits)
-            obs = self._arm.get_observation()
+                hold_and_lift(self.arm, self._limits)
+            obs = self.arm.get_observation()
             self._target = np.array([obs["x"], obs["y"], obs["z"]])

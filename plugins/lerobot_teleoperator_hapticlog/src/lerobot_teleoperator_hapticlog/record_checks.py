@@ -61,7 +61,9 @@ import functools
 import math
 import shutil
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from hapticlog.dataset.labels import KIND_INFO_KEY, SPONGE_KEY
 from hapticlog.dataset.lerobot_recorded import ROBOT_TYPES
@@ -70,9 +72,15 @@ from hapticlog.errors import HapticlogError
 
 from .episode_end import record_modules
 
+if TYPE_CHECKING:
+    from lerobot.robots.config import RobotConfig
+    from lerobot.scripts.lerobot_record import RecordConfig
+    from lerobot.teleoperators.config import TeleoperatorConfig
+
+
 _KINDS = {"hapticlog_demonstrator": "demo", "hapticlog_policy": "replay"}
 _KIND: list[str] = []  # the kind of this lerobot-record run, once its configuration is checked
-_RUN: list[tuple] = []  # (RecordConfig, whether its dataset folder existed when checked)
+_RUN: list[tuple[RecordConfig, bool]] = []  # (RecordConfig, whether its dataset folder existed when checked)
 
 # The record loop does more per frame than the measurement (LeRobot's processors and add_frame, the
 # operator's own computing, the lift between frames 399 and 400) and the load can change while it
@@ -82,14 +90,14 @@ POLICY_ALLOWANCE_S = 5.0  # hapticlog_policy loads, checks and approaches betwee
 MEASURE_S = 1.0
 
 
-def episode_frames(teleop) -> int:
+def episode_frames(teleop: TeleoperatorConfig) -> int:
     """lerobot-record frames of one operator episode: through frame 2400 (episode_end), from frame 0,
     or from the wipe for a demonstrator with `--teleop.explore=false`."""
     first = 0 if getattr(teleop, "explore", True) else EXPLORATION_FRAMES
     return DEMO_FRAMES + 1 - first
 
 
-def dataset_root(cfg) -> Path | None:
+def dataset_root(cfg: RecordConfig) -> Path | None:
     """The folder lerobot-record writes (LeRobotDataset.create / resume), or None while it is not
     known yet (no --dataset.root: $HF_LEROBOT_HOME/repo_id, which record() stamps with the time)."""
     from lerobot.utils.constants import HF_LEROBOT_HOME
@@ -97,11 +105,11 @@ def dataset_root(cfg) -> Path | None:
     if cfg.dataset.root is not None:
         return Path(cfg.dataset.root)
     if cfg.resume or cfg.dataset.no_stamp:
-        return Path(HF_LEROBOT_HOME) / cfg.dataset.repo_id
+        return Path(HF_LEROBOT_HOME).joinpath(cfg.dataset.repo_id)
     return None
 
 
-def _option_problems(cfg) -> list[str]:
+def _option_problems(cfg: RecordConfig) -> list[str]:
     teleop, robot, dataset = cfg.teleop, cfg.robot, cfg.dataset
     op = f"--teleop.type={teleop.type}"
     if robot.type not in ROBOT_TYPES:
@@ -110,7 +118,7 @@ def _option_problems(cfg) -> list[str]:
             f"--robot.type={robot.type}: {op} holds the simulated arm it feels, so use --robot.type=pybullet_iiwa "
             "or --robot.type=lab_iiwa"
         ]
-    problems = []
+    problems: list[str] = []
     if robot.start != "contact":
         problems.append(
             f"--robot.start={robot.start}: {op} begins with the exploration, which starts in contact, so "
@@ -149,7 +157,7 @@ def _option_problems(cfg) -> list[str]:
     return problems
 
 
-def measure_loop_rate(robot_cfg, fps: int, seconds: float = MEASURE_S) -> float:
+def measure_loop_rate(robot_cfg: RobotConfig, fps: int, seconds: float = MEASURE_S) -> float:
     """The rate, in frames per second, that a loop paced as lerobot-record's record_loop paces it
     (each frame's work, then precise_sleep for what is left of 1/fps) reaches on this machine now,
     with the work a frame of hapticlog's operator does on the arm (an observation and an action),
@@ -177,7 +185,7 @@ def measure_loop_rate(robot_cfg, fps: int, seconds: float = MEASURE_S) -> float:
         arm.disconnect()
 
 
-def timer_problem(cfg, rate: float) -> str | None:
+def timer_problem(cfg: RecordConfig, rate: float) -> str | None:
     frames = episode_frames(cfg.teleop)
     allowance = POLICY_ALLOWANCE_S if cfg.teleop.type == "hapticlog_policy" else 0.0
     needed = frames / rate * LOOP_MARGIN + allowance
@@ -192,7 +200,7 @@ def timer_problem(cfg, rate: float) -> str | None:
     )
 
 
-def check_record_config(cfg) -> None:
+def check_record_config(cfg: RecordConfig) -> None:
     kind = _KINDS.get(str(getattr(cfg.teleop, "type", "")))
     if kind is None:
         return
@@ -225,9 +233,9 @@ def remove_unsaved_dataset() -> None:
         shutil.rmtree(root, ignore_errors=True)
 
 
-def _marking(original):
+def _marking(original: Callable[..., dict[str, Any]]) -> Callable[..., dict[str, Any]]:
     @functools.wraps(original)
-    def combine_feature_dicts(*dicts):
+    def combine_feature_dicts(*dicts: dict[str, Any]) -> dict[str, Any]:
         out = original(*dicts)
         if _KIND and SPONGE_KEY in out:
             out[SPONGE_KEY]["info"] = {KIND_INFO_KEY: _KIND[0]}
@@ -237,9 +245,9 @@ def _marking(original):
     return combine_feature_dicts
 
 
-def _cleaning(original):
+def _cleaning[**P, R](original: Callable[P, R]) -> Callable[P, R]:
     @functools.wraps(original)
-    def record(*args, **kwargs):
+    def record(*args: P.args, **kwargs: P.kwargs) -> R:
         try:
             return original(*args, **kwargs)
         except BaseException:
@@ -260,16 +268,16 @@ def install_record_checks() -> None:
         for name in ("combine_feature_dicts", "record", "RecordConfig"):
             require(module, name)
         if not getattr(module.combine_feature_dicts, "_hapticlog_kind", False):
-            module.combine_feature_dicts = _marking(module.combine_feature_dicts)
+            module.combine_feature_dicts = _marking(module.combine_feature_dicts)  # type: ignore[attr-defined]  # set on LeRobot's module
         if not getattr(module.record, "_hapticlog_cleanup", False):
-            module.record = _cleaning(module.record)
+            module.record = _cleaning(module.record)  # type: ignore[attr-defined]  # set on LeRobot's module
         config = module.RecordConfig
         original = config.__post_init__
         if getattr(original, "_hapticlog_checks", False):
             continue
 
         @functools.wraps(original)
-        def post_init(self, _original=original):
+        def post_init(self: RecordConfig, _original: Callable[[RecordConfig], None] = original) -> None:
             _original(self)
             check_record_config(self)
 
