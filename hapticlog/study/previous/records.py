@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -51,8 +52,8 @@ class Playback:
     key: Case
     completed: bool
     refused: str | None = None
-    force: npt.NDArray[np.float64] | None = None  # (frames, 6) N, N m
-    state: npt.NDArray[np.float64] | None = None  # (frames, 3) m
+    force: npt.NDArray[np.floating[Any]] | None = None  # (frames, 6) N, N m
+    state: npt.NDArray[np.floating[Any]] | None = None  # (frames, 3) m
     peak_normal_force: float = float("nan")
 
     @property
@@ -61,7 +62,7 @@ class Playback:
         return self.refused is None
 
     @property
-    def frames(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    def frames(self) -> tuple[npt.NDArray[np.floating[Any]], npt.NDArray[np.floating[Any]]]:
         """(force, state) of a played playback; a refused one has none to give."""
         if self.force is None or self.state is None:
             raise HapticlogError(f"the playback of {self.key} has no frames ({self.refused})")

@@ -52,7 +52,9 @@ class Played(TypedDict):
 
     completed: bool
     failure: str | None
-    fz: NotRequired[F64]  # absent when the motion was refused (nothing played)
+    fz: NotRequired[
+        npt.NDArray[np.floating[Any]]
+    ]  # float32 as recorded; absent when the motion was refused (nothing played)
 
 
 def replicate_seeds(cell: Cell, r: int) -> dict[str, int]:
@@ -227,7 +229,7 @@ def _run_replicate(
         labels = np.concatenate([lab["grid_labels"], lab["probe_labels"]])
         index = {n: i for i, n in enumerate(GRID_NAMES)}
         cases: list[CaseRecord] = []
-        profiles: dict[str, F64] = {}
+        profiles: dict[str, npt.NDArray[np.floating[Any]]] = {}
         demo_played: dict[str, Played] = {}  # one playback of a sponge's demonstration serves every split
         for (split, model, sponge), motion in sorted(motions.items()):
             i = index[sponge]
