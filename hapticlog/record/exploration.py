@@ -30,6 +30,9 @@ equivalent `frame` a caller passes (the simulated arm's `control_frame`).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
 import numpy as np
 
 from hapticlog.episode import (
@@ -40,7 +43,8 @@ from hapticlog.episode import (
     exploration_phases,
     xyz_action,
 )
-from hapticlog.robots.contact import PRESS_SPEED, Frame, robot_frame, start_exploration
+from hapticlog.robots.contact import F64, PRESS_SPEED, Frame, robot_frame, start_exploration
+from hapticlog.robots.protocol import ArmRobot
 
 LATERAL_SPEED = 0.05  # m/s, along x
 LIFT_FRAMES = 10
@@ -49,11 +53,11 @@ LIFT_CLEARANCE_M = 0.03
 _DT = 1.0 / FPS
 
 
-def _act(robot, target: np.ndarray) -> dict:
+def _act(robot: ArmRobot, target: F64) -> dict[str, Any]:
     return robot.send_action(xyz_action(target))
 
 
-def advance_exploration(target: np.ndarray, i: int) -> None:
+def advance_exploration(target: F64, i: int) -> None:
     """Move `target` (in place) to frame i's commanded position (steps 3-4)."""
     if i < PRESS_FRAMES:
         target[2] -= PRESS_SPEED * _DT
@@ -63,10 +67,10 @@ def advance_exploration(target: np.ndarray, i: int) -> None:
         target[0] -= LATERAL_SPEED * _DT
 
 
-def lift_targets(target: np.ndarray, z_contact: float) -> list[np.ndarray]:
+def lift_targets(target: F64, z_contact: float) -> list[F64]:
     """Step 5 (not recorded): the targets that lift the sponge clear after the exploration."""
     z0, z1 = target[2], z_contact + LIFT_CLEARANCE_M
-    out = []
+    out: list[F64] = []
     for j in range(1, LIFT_FRAMES + 1):
         u = j / LIFT_FRAMES
         # smoothstep: no velocity jump at the end
@@ -74,13 +78,14 @@ def lift_targets(target: np.ndarray, z_contact: float) -> list[np.ndarray]:
     return out
 
 
-def explore(robot, frame: Frame | None = None) -> Episode:
+def explore(robot: ArmRobot, frame: Frame | None = None) -> Episode:
     """Steps 1-5 on `robot`; `frame` is its control period (hapticlog.robots.contact.Frame), by
     default `send_action` then `get_observation`. The recorder's workers pass the simulated arm's
     `control_frame`: the same values without a dict per call (docs/benchmarks.md)."""
     frame = frame or robot_frame(robot)
     target, z_contact = start_exploration(robot, frame)
-    sent, measured = [], []
+    sent: list[Sequence[float]] = []
+    measured: list[Sequence[float]] = []
     for i in range(PRESS_FRAMES + LATERAL_FRAMES):
         advance_exploration(target, i)
         a, o = frame(target)

@@ -37,7 +37,7 @@ from hapticlog.workspace import check_table_height
 
 @RobotConfig.register_subclass("lab_iiwa")
 @dataclasses.dataclass
-class LabIiwaConfig(RobotConfig):  # type: ignore[misc, unused-ignore]  # LeRobot is untyped
+class LabIiwaConfig(RobotConfig):  # type: ignore[misc]  # LeRobot is untyped
     seed: int = 0
     sensor: str = "lab_grade"  # none | lab_grade | low_cost
     contact_variability: bool = True  # table height and tool tilt per trial

@@ -67,7 +67,7 @@ def connected_arm() -> PyBulletIiwa:
 
 @RobotConfig.register_subclass("pybullet_iiwa")
 @dataclasses.dataclass
-class PyBulletIiwaConfig(RobotConfig, SimArmConfig):  # type: ignore[misc, unused-ignore]  # LeRobot is untyped
+class PyBulletIiwaConfig(RobotConfig, SimArmConfig):  # type: ignore[misc]  # LeRobot is untyped
     sponge: str | None = None  # a grid name (k1-f1 .. k4-f3) or k=..:mu=..[:spin=..]
     start: str = "home"  # where connect() leaves the arm: home, or contact (the exploration start)
 
@@ -77,7 +77,7 @@ class PyBulletIiwaConfig(RobotConfig, SimArmConfig):  # type: ignore[misc, unuse
         SimArmConfig.__post_init__(self)
 
 
-class PyBulletIiwa(SimArm, Robot):  # type: ignore[misc, unused-ignore]  # LeRobot is untyped
+class PyBulletIiwa(SimArm, Robot):  # type: ignore[misc]  # LeRobot is untyped
     config_class = PyBulletIiwaConfig
     name = "pybullet_iiwa"
 

@@ -183,4 +183,4 @@ def local_cluster(nodes: int = 2, cpus: int = 1) -> Iterator[Any]:
         cluster.wait_for_nodes()
         yield cluster
     finally:
-        cluster.shutdown()  # type: ignore[no-untyped-call, unused-ignore]  # unannotated in ray.cluster_utils
+        cluster.shutdown()  # type: ignore[no-untyped-call]  # unannotated in ray.cluster_utils

@@ -205,7 +205,7 @@ def pretrain_core(
                 per_model = per_sample.mean(-1)  # (K,)
                 _check_finite_loss(per_model.detach(), seeds, "pre-training", e, e * n_batches + i)
                 opt.zero_grad(set_to_none=True)
-                per_model.sum().backward()  # type: ignore[no-untyped-call, unused-ignore]  # torch's Tensor.backward is unannotated
+                per_model.sum().backward()  # type: ignore[no-untyped-call]  # torch's Tensor.backward is unannotated
                 opt.step()
                 with torch.no_grad():
                     ep_loss += per_model.detach() * B
@@ -267,7 +267,7 @@ def lfd_core(
             per_sample, _ = model.loss(batch, eps_noise.next(), drop_noise.next())
             loss = (per_sample * mean_weight).sum(-1)  # (K,)
             opt.zero_grad(set_to_none=True)
-            loss.sum().backward()  # type: ignore[no-untyped-call, unused-ignore]  # torch's Tensor.backward is unannotated
+            loss.sum().backward()  # type: ignore[no-untyped-call]  # torch's Tensor.backward is unannotated
             opt.step()
             hist[e] = loss.detach()
             if (e + 1) % update_every == 0 or e + 1 == epochs:

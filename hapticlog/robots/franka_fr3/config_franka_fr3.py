@@ -36,7 +36,7 @@ MAX_FORCE_LIMIT = 100.0
 
 @RobotConfig.register_subclass("franka_fr3")
 @dataclasses.dataclass
-class FrankaFR3Config(RobotConfig):  # type: ignore[misc, unused-ignore]  # LeRobot is untyped
+class FrankaFR3Config(RobotConfig):  # type: ignore[misc]  # LeRobot is untyped
     host: str = "172.16.0.2"  # the arm's FCI address (Franka's default for the control box)
     execute: bool = False  # dry run unless true: connected and read, never moved
     # m, base-frame z of the table top: required (no default a real table could silently disagree with);

@@ -68,7 +68,7 @@ SIM_CLOCK_STALL = 1.0  # s of wall time a simulator's clock may stand still befo
 GUIDING_DAMPING = 20.0  # N s/m, translational, while a person guides the arm (no stiffness)
 
 
-class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # type: ignore[misc, unused-ignore]  # LeRobot is untyped; the wrench is tared at connect
+class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # type: ignore[misc]  # LeRobot is untyped; the wrench is tared at connect
     config_class = FrankaFR3Config
     name = "franka_fr3"
 

@@ -22,7 +22,10 @@ the flange face (FLANGE_HEIGHT above the face centre), tared in free air at rese
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.episode import FPS
 from hapticlog.robots.lab import bench
@@ -33,6 +36,8 @@ from hapticlog.robots.sim.model import FT_JOINT, SPONGE_SIZE
 from hapticlog.robots.sim.scene import WipingScene
 from hapticlog.sponges import Sponge
 from hapticlog.workspace import DEFAULT_TABLE_HEIGHT
+
+F64 = npt.NDArray[np.float64]
 
 SUB = SAMPLE_HZ // FPS  # contact/sensor samples per control period
 FLANGE_HEIGHT = SPONGE_SIZE[2]  # sensor origin above the face centre (face down)
@@ -80,11 +85,11 @@ class LabScene:
         self.reset_to_home()
 
     @property
-    def home_position(self) -> np.ndarray:
+    def home_position(self) -> F64:
         return self.arm.home_position
 
     @property
-    def target(self) -> np.ndarray:
+    def target(self) -> F64:
         return self.arm.target
 
     def set_sponge(self, stiffness: float, lateral_friction: float, spinning_friction: float) -> None:
@@ -123,10 +128,10 @@ class LabScene:
         """Where this trial's table surface really is (world z)."""
         return self.table_height + self.trial.table_offset
 
-    def step(self, target) -> None:
+    def step(self, target: F64 | Sequence[float]) -> None:
         self._advance(target)
 
-    def _advance(self, target) -> np.ndarray:
+    def _advance(self, target: F64 | Sequence[float]) -> F64:
         self.arm.step(target)
         start, end = self._tcp, self.arm.tcp_position()
         self._tcp = end
@@ -137,7 +142,7 @@ class LabScene:
         self._reading = self.sensor.frame(truth)
         return self._reading
 
-    def _contact_wrenches(self, tcp: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+    def _contact_wrenches(self, tcp: F64, velocity: F64) -> F64:
         """The wrench (k, 6) on the sponge at k consecutive tcp positions (k, 3), all at once."""
         # Axis-first layout (xyz, k, points): numpy's loops run over the points, not over 3 axes.
         points = tcp.T[:, :, None] + self._offsets_t[:, None, :]
@@ -160,10 +165,10 @@ class LabScene:
         out[:, 5] = cop[0] * ft[:, 1] - cop[1] * ft[:, 0]
         return out
 
-    def tcp_position(self) -> np.ndarray:
+    def tcp_position(self) -> F64:
         return self._tcp.copy()  # = self.arm.tcp_position(): only _advance and reset move the arm
 
-    def wrench(self) -> np.ndarray:
+    def wrench(self) -> F64:
         """The tared sensor reading at the end of the last control period."""
         return self._reading - self._tare
 
@@ -171,9 +176,10 @@ class LabScene:
         """`tcp_position()` then `wrench()` as 9 floats."""
         return (*self._tcp.tolist(), *(self._reading - self._tare).tolist())
 
-    def contact_wrench_truth(self) -> np.ndarray:
+    def contact_wrench_truth(self) -> F64:
         """The true wrench on the sponge at the end of the last period (what a hand would feel)."""
-        return self._truth.copy()
+        truth: F64 = self._truth.copy()
+        return truth
 
     def close(self) -> None:
         self.arm.close()

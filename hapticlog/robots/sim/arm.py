@@ -38,6 +38,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.episode import POSITION_NAMES
 from hapticlog.errors import HapticlogError
@@ -46,6 +47,8 @@ from hapticlog.robots.protocol import OBSERVATION_NAMES, ArmFeatures, NeedsNoCal
 from hapticlog.robots.sim.scene import DEFAULT_PHYSICS_HZ, DEFAULT_TABLE_HEIGHT, WipingScene
 from hapticlog.sponges import GRID, Sponge
 from hapticlog.workspace import check_table_height
+
+F64 = npt.NDArray[np.float64]
 
 DEFAULT_SPONGE = GRID["k2-f2"]
 _DEFAULT = DEFAULT_SPONGE
@@ -93,12 +96,12 @@ class ArmScene(Protocol):
     """What SimArm drives: WipingScene, or the lab bench's LabScene wrapping one."""
 
     @property
-    def home_position(self) -> np.ndarray: ...
+    def home_position(self) -> F64: ...
     def set_sponge(self, stiffness: float, lateral_friction: float, spinning_friction: float) -> None: ...
     def reset_to_home(self) -> None: ...
-    def step(self, target: np.ndarray | Sequence[float]) -> None: ...
-    def tcp_position(self) -> np.ndarray: ...
-    def wrench(self) -> np.ndarray: ...
+    def step(self, target: F64 | Sequence[float]) -> None: ...
+    def tcp_position(self) -> F64: ...
+    def wrench(self) -> F64: ...
     def measure(self) -> tuple[float, ...]: ...  # tcp_position() then wrench(), as 9 floats
     def close(self) -> None: ...
 
@@ -126,7 +129,7 @@ class SimArm(ArmFeatures, NeedsNoCalibration):
         self.config = config
         self.scene: ArmScene | None = None
         self._follower: Follower | None = None
-        self.last_kinaesthetic_target: np.ndarray | None = None
+        self.last_kinaesthetic_target: F64 | None = None
         Sponge(config.stiffness, config.lateral_friction, config.spinning_friction)  # validate early
 
     # -- lifecycle -------------------------------------------------------------------------------
@@ -189,7 +192,7 @@ class SimArm(ArmFeatures, NeedsNoCalibration):
         s.step(target)
         return dict(zip(_POS, target.tolist(), strict=True))
 
-    def control_frame(self, target) -> tuple[tuple[float, float, float], tuple[float, ...]]:
+    def control_frame(self, target: F64 | Sequence[float]) -> tuple[tuple[float, float, float], tuple[float, ...]]:
         """`send_action` of the position `target` (a 3-sequence, m) then `get_observation`, as the
         values sent (x, y, z) and measured (OBSERVATION_NAMES' order), without building either dict:
         the recorder's exploration loop (hapticlog.record.exploration) runs on it. Position control only."""
@@ -215,7 +218,7 @@ class SimArm(ArmFeatures, NeedsNoCalibration):
         return self.config.table_height
 
     @property
-    def home_position(self) -> np.ndarray:
+    def home_position(self) -> F64:
         return self._scene().home_position.copy()
 
     def start_kinaesthetic(self, follower: Follower) -> None:

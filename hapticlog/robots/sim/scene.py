@@ -32,14 +32,19 @@ of 100, >= 300; default 300, i.e. 3 substeps per period).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from hapticlog.episode import FPS
 from hapticlog.robots.display import require_display
 from hapticlog.robots.sim.bullet import pybullet as p  # without its banner
 from hapticlog.robots.sim.model import FT_JOINT, N_ARM_JOINTS, SPONGE_SIZE, TCP_LINK, load_robot
-from hapticlog.workspace import DEFAULT_TABLE_HEIGHT, TABLE_CENTRE_XY, TABLE_HALF_EXTENTS, check_table_height
+from hapticlog.workspace import DEFAULT_TABLE_HEIGHT as DEFAULT_TABLE_HEIGHT  # re-exported: the sim's default
+from hapticlog.workspace import TABLE_CENTRE_XY, TABLE_HALF_EXTENTS, check_table_height
+
+F64 = npt.NDArray[np.float64]
 
 CONTROL_HZ = FPS
 DEFAULT_PHYSICS_HZ = 300
@@ -141,12 +146,12 @@ class WipingScene:
         self._ik_client = p.connect(p.DIRECT)
         self._ik_robot = load_robot(self._ik_client)
         self._clear_ik_cache()
-        self._tare = np.zeros(6)
+        self._tare: F64 = np.zeros(6)
         self._com_offset_z = SPONGE_SIZE[2] / 2  # the sponge's COM in the sensor frame: (0, 0, this)
         self._target = tuple(self.home_position.tolist())
         self.reset_to_home()
 
-    def _set_ik_seed(self, q) -> None:
+    def _set_ik_seed(self, q: Sequence[float]) -> None:
         p.resetJointStatesMultiDof(
             self._ik_robot, _ARM_JOINTS, [[float(v)] for v in q[:N_ARM_JOINTS]], physicsClientId=self._ik_client
         )
@@ -167,7 +172,7 @@ class WipingScene:
             physicsClientId=self.client,
         )
 
-    def _solve_home(self) -> np.ndarray:
+    def _solve_home(self) -> F64:
         c = self.client
         for i, q0 in enumerate(_HOME_SEED):
             p.resetJointState(self.robot, i, q0, 0.0, physicsClientId=c)
@@ -218,7 +223,7 @@ class WipingScene:
         self._read_ft()
         self.tare()
 
-    def step(self, target) -> None:
+    def step(self, target: F64 | Sequence[float]) -> None:
         """Set the end-effector target (world xyz, m; fixed downward orientation) and advance one
         10 ms control period (`substeps` physics steps)."""
         c = self.client
@@ -274,7 +279,7 @@ class WipingScene:
             p.setPhysicsEngineParameter(numSolverIterations=n, physicsClientId=self.client)
             self._iterations = n
 
-    def _clear_ik_cache(self, keep=None) -> None:
+    def _clear_ik_cache(self, keep: Iterable[float] | None = None) -> None:
         """Node 0 is home; `keep` (the current solution) becomes node 1 when clearing mid-path."""
         # (node of the seed solution, target x, y, z) -> (node of the solution, joint angles)
         self._ik_cache: dict[tuple[int, float, float, float], tuple[int, tuple[float, ...]]] = {}
@@ -285,7 +290,7 @@ class WipingScene:
             self._ik_node = 1
 
     # -- measurement -----------------------------------------------------------------------------
-    def tcp_position(self) -> np.ndarray:
+    def tcp_position(self) -> F64:
         """Measured end-effector point (centre of the sponge's contact face), world, m."""
         return np.array(p.getLinkState(self.robot, TCP_LINK, physicsClientId=self.client)[4])
 
@@ -296,12 +301,12 @@ class WipingScene:
         w, t = self._wrench_values(sensor[5]), self._tare_values
         return (*tcp[4], w[0] - t[0], w[1] - t[1], w[2] - t[2], w[3] - t[3], w[4] - t[4], w[5] - t[5])
 
-    def _raw_wrench_world(self) -> np.ndarray:
+    def _raw_wrench_world(self) -> F64:
         # Link states are refreshed by every stepSimulation; reset_to_home steps before taring.
         orientation = p.getLinkState(self.robot, FT_JOINT, physicsClientId=self.client)[5]
         return np.array(self._wrench_values(orientation))
 
-    def _wrench_values(self, orientation) -> tuple[float, float, float, float, float, float]:
+    def _wrench_values(self, orientation: Sequence[float]) -> tuple[float, float, float, float, float, float]:
         """The untared wrench on the sponge in world axes, the sensor link's world orientation given."""
         fx, fy, fz, mx, my, mz = self._ft
         r = p.getMatrixFromQuaternion(orientation)
@@ -329,15 +334,15 @@ class WipingScene:
         self._tare = self._raw_wrench_world()
         self._tare_values = tuple(self._tare.tolist())
 
-    def wrench(self) -> np.ndarray:
+    def wrench(self) -> F64:
         """Tared wrench (fx, fy, fz, tx, ty, tz) BY the environment ON the sponge, world axes."""
         return self._raw_wrench_world() - self._tare
 
     @property
-    def target(self) -> np.ndarray:
+    def target(self) -> F64:
         return np.array(self._target, dtype=float)
 
-    def contact_wrench_truth(self) -> np.ndarray:
+    def contact_wrench_truth(self) -> F64:
         """Ground-truth contact force on the sponge summed from PyBullet's contact points (world),
         and its torque about the sensor origin; for tests and diagnostics only."""
         c = self.client

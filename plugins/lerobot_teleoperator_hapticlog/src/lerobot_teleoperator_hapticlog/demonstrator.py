@@ -45,13 +45,13 @@ from .episode_end import end_episode
 
 @TeleoperatorConfig.register_subclass("hapticlog_demonstrator")
 @dataclasses.dataclass(kw_only=True)
-class HapticlogDemonstratorConfig(TeleoperatorConfig, DemonstratorConfig):  # type: ignore[misc, unused-ignore]  # LeRobot is untyped
+class HapticlogDemonstratorConfig(TeleoperatorConfig, DemonstratorConfig):  # type: ignore[misc]  # LeRobot is untyped
     """Every hapticlog DemonstratorConfig field is a `--teleop.<field>` option (seed, radius, ...)."""
 
     explore: bool = True  # command the exploration (frames 0-399) before the wipe
 
 
-class ExploringOperator(NeedsNoCalibration, Teleoperator):  # type: ignore[misc, unused-ignore]  # LeRobot is untyped
+class ExploringOperator(NeedsNoCalibration, Teleoperator):  # type: ignore[misc]  # LeRobot is untyped
     """The episode protocol both hapticlog operators share: take the one connected arm (started at
     contact), command the exploration (frames 0-399), lift clear (not recorded), then whatever
     `_start_wipe` / `_wipe_target(i)` say for frames 400-2399, then hold still. lerobot-record's

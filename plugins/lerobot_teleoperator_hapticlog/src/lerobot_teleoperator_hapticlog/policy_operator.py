@@ -37,7 +37,7 @@ from .demonstrator import ExploringOperator
 
 @TeleoperatorConfig.register_subclass("hapticlog_policy")
 @dataclasses.dataclass(kw_only=True)
-class HapticlogPolicyConfig(TeleoperatorConfig):  # type: ignore[misc, unused-ignore]  # LeRobot is untyped
+class HapticlogPolicyConfig(TeleoperatorConfig):  # type: ignore[misc]  # LeRobot is untyped
     policy: str = ""  # a trained haptic_lfd checkpoint folder (hapticlog train lfd, lerobot-train)
 
 

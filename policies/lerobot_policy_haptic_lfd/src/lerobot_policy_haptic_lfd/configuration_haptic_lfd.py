@@ -64,7 +64,7 @@ class HapticLfdError(ValueError):
 
 @PreTrainedConfig.register_subclass("haptic_lfd")
 @dataclass
-class HapticLfdConfig(PreTrainedConfig):  # type: ignore[misc, unused-ignore]  # LeRobot ships no type information
+class HapticLfdConfig(PreTrainedConfig):  # type: ignore[misc]  # LeRobot ships no type information
     # --- data layout ------------------------------------------------------------------------
     exploration_frames: int = 400  # 200 press + 200 lateral frames at 100 Hz
     force_channels: int = 6  # fx, fy, fz, tx, ty, tz

@@ -117,7 +117,7 @@ class _LinearMSE(torch.autograd.Function):
             return t.expand(info.batch_size, *t.shape) if dim is None else t.movedim(dim, 0)
 
         args = [front(t, d) for t, d in zip((z, weight, bias, target), in_dims, strict=True)]
-        return _LinearMSE.apply(*args), (0, 0)  # type: ignore[no-untyped-call, unused-ignore]  # torch's Function.apply is unannotated
+        return _LinearMSE.apply(*args), (0, 0)  # type: ignore[no-untyped-call]  # torch's Function.apply is unannotated
 
 
 class _SigmoidMLPMSE(torch.autograd.Function):
@@ -172,7 +172,7 @@ class _SigmoidMLPMSE(torch.autograd.Function):
         def front(t: Tensor, dim: int | None) -> Tensor:
             return t.expand(info.batch_size, *t.shape) if dim is None else t.movedim(dim, 0)
 
-        return _SigmoidMLPMSE.apply(*(front(t, d) for t, d in zip(args, in_dims, strict=True))), (0, 0, 0, 0)  # type: ignore[no-untyped-call, unused-ignore]  # as above
+        return _SigmoidMLPMSE.apply(*(front(t, d) for t, d in zip(args, in_dims, strict=True))), (0, 0, 0, 0)  # type: ignore[no-untyped-call]  # as above
 
 
 class _HiddenLayerDecoder(nn.Module):
@@ -184,7 +184,7 @@ class _HiddenLayerDecoder(nn.Module):
         self.out = nn.Linear(hidden, out)
 
 
-class HapticLfdPolicy(PreTrainedPolicy):  # type: ignore[misc, unused-ignore]  # LeRobot ships no type information
+class HapticLfdPolicy(PreTrainedPolicy):  # type: ignore[misc]  # LeRobot ships no type information
     config_class = HapticLfdConfig
     name = "haptic_lfd"
 
@@ -381,11 +381,11 @@ class HapticLfdPolicy(PreTrainedPolicy):  # type: ignore[misc, unused-ignore]  #
                 torch.ones(z.shape[0], self.config.hidden_dim, dtype=z.dtype, device=z.device) if keep is None else keep
             )
             h, o = dec.hidden, dec.out
-            loss = _SigmoidMLPMSE.apply(z, h.weight, h.bias, o.weight, o.bias, target, keep)  # type: ignore[no-untyped-call, unused-ignore]  # unannotated in torch
+            loss = _SigmoidMLPMSE.apply(z, h.weight, h.bias, o.weight, o.bias, target, keep)  # type: ignore[no-untyped-call]  # unannotated in torch
             return cast(Tensor, loss[0])
         if isinstance(dec, nn.Linear) and self.config.motion_output_activation == "identity":
             z = self._dropout(z, self.config.motion_decoder_dropout, u)
-            return cast(Tensor, _LinearMSE.apply(z, dec.weight, dec.bias, target)[0])  # type: ignore[no-untyped-call, unused-ignore]  # unannotated in torch
+            return cast(Tensor, _LinearMSE.apply(z, dec.weight, dec.bias, target)[0])  # type: ignore[no-untyped-call]  # unannotated in torch
         pred = self.decode_motion(z, noise=noise).reshape(target.shape)
         return (pred - target).pow(2).mean(-1)
 

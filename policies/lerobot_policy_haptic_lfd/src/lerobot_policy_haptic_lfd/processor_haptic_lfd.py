@@ -49,7 +49,7 @@ from .preprocessing_haptic_lfd import MIN_STAT_SPAN, check_exploration, filter_w
 # ------------------------------------------------------------------------------------------------
 @ProcessorStepRegistry.register(name="haptic_lfd_exploration_filter")
 @dataclass
-class HapticExplorationFilterStep(ProcessorStep):  # type: ignore[misc, unused-ignore]  # LeRobot ships no type information
+class HapticExplorationFilterStep(ProcessorStep):  # type: ignore[misc]  # LeRobot ships no type information
     """Validate `observation.force` (B, 400, 6) or (400, 6), add the batch dim, low-pass it."""
 
     exploration_frames: int = 400
@@ -175,7 +175,7 @@ class _MinMaxState:
 
 @ProcessorStepRegistry.register(name="haptic_lfd_minmax")
 @dataclass
-class HapticMinMaxScaleStep(_MinMaxState, ProcessorStep):  # type: ignore[misc, unused-ignore]  # LeRobot ships no type information
+class HapticMinMaxScaleStep(_MinMaxState, ProcessorStep):  # type: ignore[misc]  # LeRobot ships no type information
     """Scale `observation.force` and, if present, `action` per channel to [low, high]."""
 
     def __call__(self, transition: EnvTransition) -> EnvTransition:
@@ -193,7 +193,7 @@ class HapticMinMaxScaleStep(_MinMaxState, ProcessorStep):  # type: ignore[misc, 
 
 @ProcessorStepRegistry.register(name="haptic_lfd_motion_unscale")
 @dataclass
-class HapticMotionUnscaleStep(_MinMaxState, ProcessorStep):  # type: ignore[misc, unused-ignore]  # LeRobot ships no type information
+class HapticMotionUnscaleStep(_MinMaxState, ProcessorStep):  # type: ignore[misc]  # LeRobot ships no type information
     """Map a generated motion (..., 3) from [low, high] back to metres."""
 
     def __call__(self, transition: EnvTransition) -> EnvTransition:
