@@ -26,6 +26,8 @@ from typing import TYPE_CHECKING, Annotated, NoReturn
 
 import typer
 
+from hapticlog.log import show_on_console
+
 if TYPE_CHECKING:
     from typer._click.exceptions import UsageError
 
@@ -48,6 +50,7 @@ def _global_options(
 ) -> None:
     global _debug
     _debug = debug
+    show_on_console()  # library progress and notices (hapticlog.log), shown as they always were
 
 
 # (module under hapticlog.cli, attribute, how it is mounted): a sub-app is mounted as a

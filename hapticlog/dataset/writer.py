@@ -36,9 +36,9 @@ from __future__ import annotations
 
 import copy
 import json
+import logging
 import os
 import shutil
-import sys
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -98,6 +98,8 @@ from hapticlog.episode import (
 )
 from hapticlog.errors import HapticlogError
 from hapticlog.sponges import Sponge
+
+_log = logging.getLogger(__name__)
 
 
 class HapticDatasetWriter:
@@ -200,7 +202,7 @@ class HapticDatasetWriter:
             if read_json(root / INFO_PATH)["total_episodes"]:
                 HapticDataset.open(root, kind)  # the committed frames pass every reader's value checks
             for line in repair_commit(root, commit).lines():
-                print(f"hapticlog: {line}", file=sys.stderr)
+                _log.warning("%s", line)
             return cls(root, hl_meta, commit_every, lock)
         except BaseException:
             lock.release()

@@ -22,6 +22,7 @@ test-time explorations.
 from __future__ import annotations
 
 import json
+import logging
 import time
 from contextlib import AbstractContextManager
 from pathlib import Path
@@ -42,6 +43,9 @@ if TYPE_CHECKING:
     from hapticlog.dataset.reader import HapticDataset
 
 
+_log = logging.getLogger(__name__)
+
+
 class Timer:
     def __init__(self) -> None:
         self.stages: dict[str, float] = {}
@@ -52,11 +56,11 @@ class Timer:
         class _Stage:
             def __enter__(self) -> None:
                 self.t0 = time.perf_counter()
-                print(f"[experiment] {name} ...", flush=True)
+                _log.info("[experiment] %s ...", name)
 
             def __exit__(self, *exc: object) -> None:
                 timer.stages[name] = round(time.perf_counter() - self.t0, 2)
-                print(f"[experiment] {name}: {timer.stages[name]:.1f} s", flush=True)
+                _log.info("[experiment] %s: %.1f s", name, timer.stages[name])
 
         return _Stage()
 

@@ -21,6 +21,7 @@ recomputed, so an interrupted run resumes where it stopped.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import tempfile
@@ -43,6 +44,9 @@ from hapticlog.study.registered.records import CaseRecord, Endpoints, ReplicateR
 if TYPE_CHECKING:
     from hapticlog.record.demonstrator import DemonstratorConfig
     from hapticlog.robots.lab_iiwa import LabIiwa
+
+
+_log = logging.getLogger(__name__)
 
 F64 = npt.NDArray[np.float64]
 
@@ -189,7 +193,7 @@ def run_replicate(
     r: int,
     subsets: dict[int, npt.NDArray[np.float32]],
     keep_profiles: bool = False,
-    say: Callable[[str], None] = print,
+    say: Callable[[str], None] = _log.info,
 ) -> ReplicateRecord:
     """Everything of replicate r, in memory (it writes nothing, so it can run on any machine): the
     record, and under "_arrays" (with keep_profiles) the force profiles and latents the figures

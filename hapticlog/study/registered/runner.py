@@ -8,6 +8,7 @@ interrupted run, or one asked for more replicates later, continues where it stop
 from __future__ import annotations
 
 import json
+import logging
 import multiprocessing
 import time
 from collections.abc import Callable, Iterable
@@ -21,6 +22,8 @@ from hapticlog.errors import HapticlogError
 from hapticlog.study.config import split_sponges
 from hapticlog.study.registered.cells import Cell
 from hapticlog.study.registered.records import ReplicateRecord
+
+_log = logging.getLogger(__name__)
 
 # what travels to wherever a replicate runs: the cell, the replicate number, its step-1 explorations
 ReplicateTask = tuple[Cell, int, dict[int, npt.NDArray[np.float32]]]
@@ -126,7 +129,7 @@ def _replicate_task(task: ReplicateTask) -> ReplicateRecord:
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the pool; finished files stay
     cell, r, subsets = task
-    return run_replicate(cell, r, subsets, keep_profiles=(r == 0), say=lambda m: print(m, flush=True))
+    return run_replicate(cell, r, subsets, keep_profiles=(r == 0), say=_log.info)
 
 
 def on_disk(cell: Cell, out: Path, replicates: int | None) -> tuple[dict[int, ReplicateRecord], list[int], int]:
@@ -154,7 +157,7 @@ def run_cell(
     out: Path,
     *,
     workers: int,
-    say: Callable[[str], None] = print,
+    say: Callable[[str], None] = _log.info,
     replicates: int | None = None,
     plan_only: bool = False,
     ray: str | None = None,
