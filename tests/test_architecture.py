@@ -21,7 +21,7 @@ LAYERS = [
     {"outputs", "scale"},
     {"dataset", "mcap"},
     {"robots"},
-    {"", "errors", "workspace", "episode", "sponges", "limits", "plausibility", "lerobot_version"},
+    {"", "errors", "log", "workspace", "episode", "sponges", "limits", "plausibility", "lerobot_version"},
 ]
 LAYER_OF = {name: i for i, layer in enumerate(LAYERS) for name in layer}
 

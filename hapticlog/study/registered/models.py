@@ -16,6 +16,7 @@ import numpy.typing as npt
 from hapticlog.sponges import GRID
 from hapticlog.study.config import split_sponges
 from hapticlog.study.registered.cells import PRETRAINED, Cell
+from hapticlog.train.inference import MotionModel
 
 if TYPE_CHECKING:
     import torch
@@ -74,18 +75,6 @@ class Encoder:
         return np.asarray(self._fn(np.asarray(forces, np.float32)), np.float32)
 
 
-def _policy_posterior(policy: HapticLfdPolicy, pre: Pre) -> PosteriorFn:
-    import torch
-
-    def fn(forces: F32) -> Floats:
-        with torch.no_grad():
-            x = pre({"observation.force": torch.from_numpy(np.ascontiguousarray(forces))})["observation.force"]
-            out: Floats = torch.cat(policy.encode(x.float()), -1).numpy()
-            return out
-
-    return fn
-
-
 def policy_config(cell: Cell, **extra: Any) -> HapticLfdConfig:
     import lerobot_policy_haptic_lfd as plugin
 
@@ -126,14 +115,13 @@ def build_encoders(cell: Cell, subsets: dict[int, F32], seeds: dict[str, int], w
             config_overrides=over,
             progress=False,
         )
-        policy, pre, _ = load_checkpoint(path)
-        stats = plugin.compute_stats(policy.config, forces=subsets[m])  # what `pre` scales with
-        encoders[f"{PRETRAINED}_{m}"] = Encoder(f"{PRETRAINED}_{m}", _policy_posterior(policy, pre), stats)
+        model = MotionModel(*load_checkpoint(path))
+        stats = plugin.compute_stats(model.policy.config, forces=subsets[m])  # what its `pre` scales with
+        encoders[f"{PRETRAINED}_{m}"] = Encoder(f"{PRETRAINED}_{m}", model.posterior, stats)
     big = subsets[cell.m_max]
     stats = plugin.compute_stats(config, forces=big)
-    pre, _ = plugin.make_haptic_lfd_pre_post_processors(config, dataset_stats=stats)
     untrained = init_policies(config, [seeds["init"] + 101])[0].eval()
-    encoders["random_encoder"] = Encoder("random_encoder", _policy_posterior(untrained, pre), stats)
+    encoders["random_encoder"] = Encoder("random_encoder", MotionModel.from_policy(untrained, stats).posterior, stats)
     # whiten: unit-variance components, the scale of a VAE latent under its N(0, I) prior
     pca = PCA(n_components=config.latent_dim, whiten=True, random_state=0).fit(scaled_forces(config, stats, big))
 
@@ -218,20 +206,6 @@ def scaled_motion(config: HapticLfdConfig, stats: Stats, forces: npt.ArrayLike, 
     return y
 
 
-def decode(config: HapticLfdConfig, policy: HapticLfdPolicy, stats: Stats, z: npt.ArrayLike) -> F64:
-    """Motions in metres (B, 2000, 3) from latent means z (B, L): the model's motion decoder, then
-    the plugin's post-processor with the model's motion statistics."""
-    import torch
-
-    import lerobot_policy_haptic_lfd as plugin
-
-    _, post = plugin.make_haptic_lfd_pre_post_processors(config, dataset_stats=stats)
-    with torch.no_grad():
-        scaled = policy.decode_motion(torch.from_numpy(np.ascontiguousarray(z, np.float32)), dropout=False)
-        motion: F64 = post(scaled).numpy().astype(np.float64)
-        return motion
-
-
 def generate_all(
     cell: Cell, encoders: dict[str, Encoder], lab: LabData, seeds: dict[str, int]
 ) -> tuple[dict[tuple[str, str, str], F64], dict[tuple[str, str], str], dict[tuple[str, str], Floats]]:
@@ -311,13 +285,13 @@ def generate_all(
             if i in failed or policy is None:  # None only for a failed job
                 failures[(job["split"], job["model"])] = "training diverged (non-finite loss)"
                 continue
+            model = MotionModel.from_policy(policy, job["stats"])  # processors built once per model
             if joint:
-                encode = _policy_posterior(policy, _pre(config, job["stats"]))
-                z = encode(np.asarray(job["x_test"], np.float32))[:, :L]
-                joint_latents[(job["split"], job["model"])] = encode(all_lab)[:, :L]
+                z = model.posterior(np.asarray(job["x_test"], np.float32))[:, :L]
+                joint_latents[(job["split"], job["model"])] = model.posterior(all_lab)[:, :L]
             else:
                 z = job["z_test"]
-            for n, motion in zip(job["test"], decode(config, policy, job["stats"], z), strict=True):
+            for n, motion in zip(job["test"], model.decode(z), strict=True):
                 motions[(job["split"], job["model"], n)] = motion
     return motions, failures, joint_latents
 
