@@ -96,8 +96,8 @@ MUTATIONS = [
     Mutation(
         "start: the first frame prepended instead of the current position",
         SAFETY,
-        "traj = np.concatenate([start[None], traj])",
-        "traj = np.concatenate([traj[:1], traj])",
+        "traj = cast(F64, np.concatenate([start[None], traj]))",
+        "traj = cast(F64, np.concatenate([traj[:1], traj]))",
         REPLAY,
     ),
     Mutation(
@@ -140,8 +140,8 @@ MUTATIONS = [
     Mutation(
         "metrics: the wrench RMSE not per channel",
         METRICS,
-        '"wrench_rmse": rmse(played.force, reference.force) / np.sqrt(6.0),',
-        '"wrench_rmse": rmse(played.force, reference.force),',
+        '"wrench_rmse": float(rmse(played.force, reference.force) / np.sqrt(6.0)),',
+        '"wrench_rmse": float(rmse(played.force, reference.force)),',
         REPLAY,
     ),
     Mutation(
