@@ -223,7 +223,8 @@ def measure_replicate(run: Run, command: str) -> Row:
         anchor=270.0,
         unit="s",
         anchor_is="target: issue 13's 45 minutes for the cell's 20 replicates, two side by side, is 270 s a "
-        "replicate (docs/results_template.md); the quietest measured were 514-595 s side by side (docs/results.md)",
+        "replicate (docs/results_template.md); a quiet run measured 664-675 s two side by side (docs/results.md, "
+        "section 6 note 2)",
         command=command,
     )
 
