@@ -1,12 +1,14 @@
 """hapticlog: few-shot force-based motions from demonstration.
 
 The subpackages are the pipeline's stages, each importing only the ones below it:
-cli -> study -> viz / replay -> train -> record -> dataset / mcap -> robots -> the shared leaves.
-The shared leaves stay here at the top level rather than in a `core/` package: they are five
-small, dependency-free modules that every stage imports (errors: the one error type; workspace:
-the table geometry; episode: the episode schema and frame counts; sponges: the sponge model and
-grid; limits: the safety and hard limits, free of numpy for the CLI's option defaults), so one
-more folder level would lengthen every import and explain nothing.
+cli -> study -> viz / replay -> train -> record -> outputs / scale -> dataset / mcap -> robots ->
+the shared leaves (docs/architecture.md; tests/test_architecture.py checks it). The shared leaves
+stay here at the top level rather than in a `core/` package: small modules that every stage imports
+(errors: the one error type; log: progress and notices through `logging`; workspace: the table
+geometry; episode: the episode schema and frame counts; sponges: the sponge model and grid; limits:
+the safety and hard limits, free of numpy for the CLI's option defaults; plausibility: the value
+limits every import and read applies; lerobot_version: the LeRobot release the plugins were written
+for), so one more folder level would lengthen every import and explain nothing.
 """
 
 import logging as _logging

@@ -1,7 +1,7 @@
 """Every headline figure beside its anchor, measured in one run, written as the table in
 docs/benchmarks.md (between its generated-section markers; the prose around them stays).
 
-    .venv/bin/python scripts/bench.py                 # every row (about 20 minutes; the estimate prints first)
+    .venv/bin/python scripts/bench.py                 # every row (about 30 minutes; the estimate prints first)
     .venv/bin/python scripts/bench.py --quick         # the rows that take seconds, at smaller sizes
     .venv/bin/python scripts/bench.py --only rerun,train [--json figures.json] [--no-docs]
 
@@ -20,6 +20,7 @@ import dataclasses
 import datetime
 import json
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -201,10 +202,10 @@ def measure_demo(run: Run, command: str) -> Row:
         id="demo",
         what="`hapticlog demo` from an empty folder, wall, start-up and imports included",
         figure=seconds,
-        anchor=61.0,
+        anchor=120.0,
         unit="s",
-        anchor_is="earlier measurement: docs/benchmarks.md's 61 s from a clean runs/demo (issue 26: 62 s on a "
-        "fresh quiet machine)",
+        anchor_is="target: issue 23 item 4's 'the main job tells the truth in two minutes' (the 61 s measured "
+        "earlier was the smaller demo before it ran the primary design)",
         command=command,
     )
 
@@ -273,17 +274,27 @@ def main() -> None:
     ap.add_argument("--no-docs", action="store_true", help="print the rows, do not touch the Markdown file")
     ap.add_argument("--estimate", action="store_true", help="print the estimated time and run nothing")
     args = ap.parse_args()
-    if args.only:
+    if args.only is not None:  # `--only ''` names no row: refused, not read as "every row"
         rows = [r.strip() for r in args.only.split(",") if r.strip()]
         unknown = [r for r in rows if r not in BENCHES]
         if unknown or not rows:
-            ap.error(f"unknown rows {unknown}; the rows are {', '.join(BENCHES)}")
+            named = f"unknown rows: {', '.join(unknown)}" if unknown else "--only names no row"
+            ap.error(f"{named}; the rows are {', '.join(BENCHES)}")
         rows = [r for r in BENCHES if r in rows]
     else:
         rows = list(QUICK_ROWS if args.quick else BENCHES)
     sizes = QUICK if args.quick else Sizes()
-    if not args.no_docs:  # refuse a file without the markers before measuring for minutes
-        replace_section(args.docs.read_text(), [], list(BENCHES))
+    # refuse what would fail after minutes of measuring: a docs file without its markers, a JSON path
+    # whose folder does not exist
+    if not args.no_docs:
+        try:
+            replace_section(args.docs.read_text(), [], list(BENCHES))
+        except (OSError, ValueError) as err:
+            ap.error(f"--docs {args.docs}: {err} (or pass --no-docs)")
+    if args.json is not None and not args.json.parent.is_dir():
+        ap.error(f"--json {args.json}: the folder {args.json.parent} does not exist")
+    # a stopped run (SIGTERM) unwinds like Ctrl-C, so the temporary folder below is removed
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
     estimates = {r: BENCHES[r].estimate(sizes) for r in rows}
     print(f"[bench] {len(rows)} rows, estimated {minutes(sum(estimates.values()))} on an idle 2-core machine:")
     for r in rows:

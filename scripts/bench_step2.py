@@ -141,10 +141,19 @@ def measure(epochs: int = 200, say=print) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("epochs", nargs="?", type=int, default=200)
-    parser.add_argument("--kernel", choices=("current", "transposed"), default="current")
+    parser.add_argument(
+        "epochs", nargs="?", type=int, default=200, help="epochs measured (scaled to 10 000; at least 1, default 200)"
+    )
+    parser.add_argument(
+        "--kernel",
+        choices=("current", "transposed"),
+        default="current",
+        help="the fused backward's dW as policy's g^T z (current) or as (z^T g)^T",
+    )
     parser.add_argument("--drift", action="store_true", help="compare the kernels over 10 000 epochs")
     args = parser.parse_args()
+    if args.epochs < 1:
+        parser.error(f"epochs={args.epochs}: measure at least 1 epoch")
     if args.drift:
         from hapticlog.study.registered import models as lab_models
         from hapticlog.study.registered.cells import PRIMARY
@@ -157,6 +166,7 @@ def main() -> None:
         from lerobot_policy_haptic_lfd.modeling_haptic_lfd import _LinearMSE
 
         _LinearMSE.backward = staticmethod(_transposed_backward)
+    print(f"fused backward kernel: {args.kernel}")
     m = measure(args.epochs)
     print(f"  in all {m['cpu_s']:.0f} CPU-s (fused Adam alone {m['adam_cpu_s']:.0f} s)")
     print(

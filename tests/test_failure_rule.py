@@ -130,3 +130,17 @@ def test_h4_uses_only_cases_where_every_m_completed():
     assert t["mean"] == pytest.approx(-2.0, abs=0.05)
     assert t["failure_rate_by_m"][0] == pytest.approx(0.5, abs=0.05) and t["failure_rate_by_m"][-1] == 0.0
     assert t["failure_slope"]["mean"] < 0
+
+
+def test_the_positive_control_line_says_not_testable_for_one_replicate_not_failed():
+    """`hapticlog demo` runs one replicate: no paired difference exists, so the gate cannot pass; the
+    report says that, where it had said the control failed (a new-user trial, issue 23)."""
+    from hapticlog.study.registered.report import _gate_line
+
+    one = _gate_line({"passed": False, "splits": []}, 1)
+    assert "not testable with 1 replicate" in one and "fails" not in one
+    assert "**fails**; the oracle is better in no split" in _gate_line({"passed": False, "splits": []}, 2)
+    three = ["stiffness_interp", "stiffness_extrap", "friction_interp"]
+    assert "**passes**; the oracle is better in " + ", ".join(three) in _gate_line(
+        {"passed": True, "splits": three}, 20
+    )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -70,8 +71,9 @@ def experiment(
         int | None, typer.Option("--lfd-epochs", min=1, help="previous: default the paper's 10000.")
     ] = None,
 ) -> None:
-    """The pre-registered study (docs/preregistration.md): pre-train in simulation, demonstrate and
-    test on the lab bench, every model and control, R replicates, verdict by the written rule.
+    """The pre-registered study (docs/preregistration2.md, amending docs/preregistration.md): pre-train
+    in simulation, demonstrate and test on the lab bench, every model and control, R replicates,
+    verdict by the written rule.
     Prints its plan and estimated time first; an interrupted run continues where it stopped."""
     from hapticlog.record.workers import check_workers
 
@@ -94,7 +96,10 @@ def experiment(
     }
     if config == "previous":
         if plan or ray:
-            raise HapticlogError(f"{'--plan' if plan else '--ray'} is for the pre-registered configurations")
+            raise HapticlogError(
+                f"{'--plan' if plan else '--ray'} is for the pre-registered configurations (primary, template, "
+                "linear, equal_steps, the grid cells, smoke); previous runs without it: see hapticlog experiment --help"
+            )
         if replicates is not None:
             raise HapticlogError("--replicates is for the pre-registered configurations; previous uses --seeds")
         _previous(
@@ -242,7 +247,7 @@ def demo(
     colors = {"reference": (0, 0, 0), m_max: (31, 119, 180), "baseline": (214, 39, 40), "mean_demo": (44, 160, 44)}
     write_force_profiles(rrd, profiles, colors)
     typer.echo(
-        f"tables and figures in {out / 'results'}; Rerun recording of the force profiles: {rrd} (open with: rerun {rrd})"
+        f"tables and figures in {out / 'results'}; Rerun recording of the force profiles: {rrd} (open with: {Path(sys.executable).with_name('rerun')} {rrd})"
     )
 
 

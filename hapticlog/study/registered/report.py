@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -31,9 +32,7 @@ def rule2_md(results: Results) -> list[str]:
         f"complete at least {100 * r2['completion_threshold']:.0f} % of their playbacks, on the test sponges where "
         "both completed (docs/preregistration2.md, section 3).",
         "",
-        f"* **Positive control first** (oracle vs mean_demo, normal-force RMSE): **{'passes' if g['passed'] else 'fails'}**; "
-        f"the oracle is better in {', '.join(g['splits']) or 'no split'}"
-        + ("" if g["passed"] else ": the task as run cannot test the claim, so H1-H4 are not testable"),
+        _gate_line(g, int(results["replicates"])),
     ]
     for key, title in (("h1_force", "H1 normal-force RMSE"), ("h2_z_motion", "H2 z-motion RMSE")):
         v = r2[key]
@@ -96,6 +95,22 @@ def rule2_md(results: Results) -> list[str]:
 
 
 DEMO_MODELS = ("baseline", "oracle", "mean_demo", "random_encoder", "pca5", "demonstration")
+
+
+def _gate_line(g: dict[str, Any], replicates: int) -> str:
+    """The positive control's line. With one replicate there is no paired difference to test, so the
+    gate cannot pass; that is said as such, not as a failed control (`hapticlog demo` runs one)."""
+    head = "* **Positive control first** (oracle vs mean_demo, normal-force RMSE): "
+    if replicates < 2:
+        return head + (
+            "**not testable with 1 replicate** (the rule compares paired differences over 2 or more replicates; "
+            "the per-model errors are in the tables)"
+        )
+    return (
+        head
+        + f"**{'passes' if g['passed'] else 'fails'}**; the oracle is better in {', '.join(g['splits']) or 'no split'}"
+        + ("" if g["passed"] else ": the task as run cannot test the claim, so H1-H4 are not testable")
+    )
 
 
 def demo_md(results: Results) -> str:

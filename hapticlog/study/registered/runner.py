@@ -95,7 +95,11 @@ def plan_text(
     c = counts(cell)
     est = estimate_seconds(cell, len(todo), workers, pool_missing, measured)
     n = len(measured or [])
-    basis = f"{n} finished replicate{'s' if n > 1 else ''}' own times" if n else "unit costs of a 2-core machine"
+    basis = (
+        (f"{n} finished replicates' own times" if n > 1 else "1 finished replicate's own time")
+        if n
+        else "unit costs of a 2-core machine"
+    )
     lines = [
         f"[experiment] configuration {cell.name!r}: sensor {cell.sensor}, contact variability "
         f"{'on' if cell.contact_variability else 'off'}, demonstrator variability "
