@@ -14,7 +14,16 @@ import numpy as np
 import pytest
 
 HL = str(Path(sys.executable).with_name("hapticlog"))
-MODELS = ("pretrained_200", "baseline", "oracle", "mean_demo", "random_encoder", "pca5", "demonstration")
+MODELS = (
+    "pretrained_200",
+    "baseline",
+    "baseline_pool_norm",
+    "oracle",
+    "mean_demo",
+    "random_encoder",
+    "pca5",
+    "demonstration",
+)
 
 
 @pytest.fixture(scope="module")

@@ -94,7 +94,7 @@ def rule2_md(results: Results) -> list[str]:
     return lines
 
 
-DEMO_MODELS = ("baseline", "oracle", "mean_demo", "random_encoder", "pca5", "demonstration")
+DEMO_MODELS = ("baseline", "baseline_pool_norm", "oracle", "mean_demo", "random_encoder", "pca5", "demonstration")
 
 
 def _gate_line(g: dict[str, Any], replicates: int) -> str:
@@ -130,6 +130,7 @@ def demo_md(results: Results) -> str:
         roles = {
             m_max: "pre-trained encoder (frozen) + motion decoder: the method",
             "baseline": "encoder + decoder trained on the demonstrations only (the paper's baseline)",
+            "baseline_pool_norm": "the baseline with the sim pool's force statistics (a sensitivity model)",
             "oracle": "the true sponge properties instead of an encoder: the positive control",
             "mean_demo": "the mean training demonstration, whatever the sponge",
             "random_encoder": "an untrained encoder (frozen) + decoder",
