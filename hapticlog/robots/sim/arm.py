@@ -184,10 +184,15 @@ class SimArm(ArmFeatures, NeedsNoCalibration):
             s.step(target)
         return self._measure()
 
-    def send_action(self, action: dict[str, float]) -> dict[str, float]:
+    def _commandable_scene(self) -> ArmScene:
+        """The scene (connected), refusing a command while the arm is in kinaesthetic mode."""
         s = self._scene()
         if self._follower is not None:
             raise HapticlogError("the arm is in kinaesthetic (gravity-compensation) mode and takes no commands")
+        return s
+
+    def send_action(self, action: dict[str, float]) -> dict[str, float]:
+        s = self._commandable_scene()
         target = action_xyz(action)
         s.step(target)
         return dict(zip(_POS, target.tolist(), strict=True))
@@ -196,9 +201,7 @@ class SimArm(ArmFeatures, NeedsNoCalibration):
         """`send_action` of the position `target` (a 3-sequence, m) then `get_observation`, as the
         values sent (x, y, z) and measured (OBSERVATION_NAMES' order), without building either dict:
         the recorder's exploration loop (hapticlog.record.exploration) runs on it. Position control only."""
-        s = self._scene()
-        if self._follower is not None:
-            raise HapticlogError("the arm is in kinaesthetic (gravity-compensation) mode and takes no commands")
+        s = self._commandable_scene()
         sent = (float(target[0]), float(target[1]), float(target[2]))
         if not all(map(math.isfinite, sent)):
             raise HapticlogError(f"action {list(sent)} is not finite")

@@ -98,7 +98,6 @@ def build_encoders(cell: Cell, subsets: dict[int, F32], seeds: dict[str, int], w
 
     import lerobot_policy_haptic_lfd as plugin
     from hapticlog.train.api import pretrain_batched
-    from hapticlog.train.checkpoints import load_checkpoint
     from hapticlog.train.core import init_policies
 
     config = policy_config(cell)
@@ -115,7 +114,7 @@ def build_encoders(cell: Cell, subsets: dict[int, F32], seeds: dict[str, int], w
             config_overrides=over,
             progress=False,
         )
-        model = MotionModel(*load_checkpoint(path))
+        model = MotionModel.load(path)
         stats = plugin.compute_stats(model.policy.config, forces=subsets[m])  # what its `pre` scales with
         encoders[f"{PRETRAINED}_{m}"] = Encoder(f"{PRETRAINED}_{m}", model.posterior, stats)
     big = subsets[cell.m_max]
