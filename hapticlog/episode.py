@@ -4,12 +4,19 @@ One episode is a run of 100 Hz frames: the wrench measured by the wrist F/T sens
 end-effector position and the commanded one, and the phase of each frame. Exploration episodes are
 400 frames (200 `press` + 200 `lateral`); demonstration episodes are 2400 (exploration, then 2000
 `wipe`).
+
+A recording also holds the frames in which the arm is moved between those trajectories, phase
+`transit`: the lift clear of the sponge after the exploration (`LIFT_FRAMES`), a replay's approach
+to its motion's start and its retreat after it. They are recorded so that a recording's actions are
+the arm's whole command history (lerobot-replay sends them, each step within the arm's step
+limit), and they are no part of the paper's trajectories: `Episode.protocol()` drops them, and the
+reader hands every consumer of the protocol its 400 / 2400 frames without them.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, SupportsFloat
 
 import numpy as np
@@ -21,8 +28,18 @@ LATERAL_FRAMES = 200
 EXPLORATION_FRAMES = PRESS_FRAMES + LATERAL_FRAMES
 WIPE_FRAMES = 2000
 DEMO_FRAMES = EXPLORATION_FRAMES + WIPE_FRAMES
+# The lift after the exploration (hapticlog.record.exploration): 0.05 m (from 0.02 m pressed to 0.03 m
+# above contact) in a smoothstep, whose largest step is 1.5x its mean: 40 frames keep every step
+# under 1.9 mm, within the 2.5 mm step limit hapticlog's arms declare (max_relative_target)
+LIFT_FRAMES = 40
+# hapticlog_policy in lerobot-record (phases there come from frame numbers, so its transits have fixed
+# lengths): the approach from the lifted arm to the motion's start, and the retreat after the wipe
+# (the force stop's hold and lift, when one came late, then the rise clear, then holding still)
+APPROACH_FRAMES = 100
+RETREAT_FRAMES = 200
 
-PHASES = ("press", "lateral", "wipe")
+PHASES = ("press", "lateral", "wipe", "transit")
+TRANSIT = PHASES.index("transit")
 WRENCH_NAMES = ("fx", "fy", "fz", "tx", "ty", "tz")
 POSITION_NAMES = ("x", "y", "z")
 
@@ -73,6 +90,13 @@ class Episode:
     def tasks(self) -> list[str]:
         return [PHASES[i] for i in self.phase]
 
+    def protocol(self) -> Episode:
+        """The episode without its transit frames: the paper's trajectories (exploration, wipe)."""
+        keep = self.phase != TRANSIT
+        if keep.all():
+            return self
+        return Episode(self.force[keep], self.state[keep], self.action[keep], self.phase[keep])
+
     def slice(self, start: int, stop: int) -> Episode:
         return Episode(self.force[start:stop], self.state[start:stop], self.action[start:stop], self.phase[start:stop])
 
@@ -90,9 +114,27 @@ def exploration_phases() -> npt.NDArray[np.int64]:
     return np.repeat([PHASES.index("press"), PHASES.index("lateral")], [PRESS_FRAMES, LATERAL_FRAMES])
 
 
-def protocol_phases(frame_index: npt.ArrayLike) -> npt.NDArray[np.int64]:
-    """The phase index of each frame number in hapticlog's protocol: press, lateral, then wipe."""
-    return np.searchsorted(np.array([PRESS_FRAMES, EXPLORATION_FRAMES]), frame_index, side="right").astype(np.int64)
+def protocol_phases(frame_index: npt.ArrayLike, transit_before_wipe: npt.ArrayLike = 0) -> npt.NDArray[np.int64]:
+    """The phase index of each frame number in hapticlog's protocol: press, lateral, then
+    `transit_before_wipe` transit frames (the lift, an approach; one count, or one per frame), the
+    wipe, and transit after it."""
+    frame = np.asarray(frame_index)
+    wipe_start = EXPLORATION_FRAMES + np.asarray(transit_before_wipe)
+    phase = np.full(frame.shape, PHASES.index("wipe"), dtype=np.int64)
+    phase[frame < EXPLORATION_FRAMES] = PHASES.index("lateral")
+    phase[frame < PRESS_FRAMES] = PHASES.index("press")
+    phase[(frame >= EXPLORATION_FRAMES) & (frame < wipe_start)] = TRANSIT
+    phase[frame >= wipe_start + WIPE_FRAMES] = TRANSIT
+    return phase
+
+
+def frames_episode(frames: Sequence[tuple[npt.ArrayLike, Mapping[str, Any]]], phase: int) -> Episode:
+    """Recorded frames, (commanded position, the robot observation measured after it) pairs, as an
+    Episode of one phase."""
+    force = [[obs[k] for k in WRENCH_NAMES] for _, obs in frames]
+    state = [xyz(obs) for _, obs in frames]
+    action = [np.asarray(target, dtype=float) for target, _ in frames]
+    return Episode(np.array(force), np.array(state), np.array(action), np.full(len(frames), phase))
 
 
 def xyz(values: Mapping[str, Any]) -> npt.NDArray[np.float64]:

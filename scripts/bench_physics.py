@@ -5,8 +5,8 @@
 
 The reference (`bare_physics`) is the physics the recording cannot do without, per episode: the
 scene's reset (joints home, a collision pass, one settling period, the tare), then for every 10 ms
-frame of the same commanded path (first-contact search, 200 press + 200 lateral frames, 10 lift
-frames) the inverse kinematics on the kinematic twin seeded with the previous solution (memoised on
+frame of the same commanded path (first-contact search, 200 press + 200 lateral frames; no lift,
+which the recorder's workers skip) the inverse kinematics on the kinematic twin seeded with the previous solution (memoised on
 that solution and the target, as the scene does: episodes repeat their paths, and one IK call costs
 about a third of the period's physics), the servo targets, the solver-iteration rule, 3 physics
 substeps and one F/T joint reading; nothing else (no observation dicts, no end-effector pose, no
@@ -34,7 +34,7 @@ import numpy as np
 
 import hapticlog  # noqa: F401  (quiets torchcodec's FFmpeg traceback)
 from hapticlog.episode import EXPLORATION_FRAMES
-from hapticlog.record.exploration import advance_exploration, lift_targets
+from hapticlog.record.exploration import advance_exploration
 from hapticlog.robots.contact import CONTACT_THRESHOLD_N, MAX_SEARCH_M, PRESS_SPEED
 from hapticlog.robots.sim.bullet import pybullet as p
 from hapticlog.robots.sim.model import FT_JOINT, N_ARM_JOINTS, TCP_LINK
@@ -76,14 +76,12 @@ class _Bare:
                 break
         else:
             raise RuntimeError("no contact")
-        z_contact = float(target[2])
         for i in range(EXPLORATION_FRAMES):
             advance_exploration(target, i)
             self.frame(target)
             if commanded is not None:
                 commanded.append(target.copy())
-        for lift in lift_targets(target, z_contact):
-            self.frame(lift)
+        # no lift: the recorder's workers skip it (hapticlog.record.workers.explore_sponge)
 
     def frame(self, target) -> None:
         s, c = self.scene, self.scene.client

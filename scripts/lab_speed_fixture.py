@@ -14,6 +14,8 @@ would round a 1e-15 difference up to a float32 step.
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
 import sys
 from pathlib import Path
 
@@ -34,6 +36,11 @@ def run_scenario(sponge: str, sensor: str, seed: int) -> dict[str, np.ndarray]:
     from hapticlog.robots import LabIiwa, LabIiwaConfig
     from hapticlog.sponges import GRID
 
+    # The arm as the study runs it (hapticlog.study.config: a 10-frame lift, no step limit), which is
+    # how 6b15c7e ran every arm; that checkout has neither option, so each is passed only where it exists.
+    pinned = {"lift_frames": 10} if "lift_frames" in inspect.signature(explore).parameters else {}
+    fields = {f.name for f in dataclasses.fields(LabIiwaConfig)}
+    unlimited = {"max_relative_target": None} if "max_relative_target" in fields else {}
     log: list[list[float]] = []
 
     class Logged(LabIiwa):
@@ -47,15 +54,15 @@ def run_scenario(sponge: str, sensor: str, seed: int) -> dict[str, np.ndarray]:
         result = run()
         return np.array(log, dtype=np.float64), result
 
-    robot = Logged(LabIiwaConfig(seed=seed, sensor=sensor))
+    robot = Logged(LabIiwaConfig(seed=seed, sensor=sensor, **unlimited))
     robot.connect()
     try:
         robot.set_sponge(GRID[sponge])
         robot.set_trial(0)
-        out = {"explore": phase(lambda: explore(robot))[0]}
+        out = {"explore": phase(lambda: explore(robot, **pinned))[0]}
         out["demo"], demo = phase(lambda: demonstrate(robot, lab_demonstrator_config(seed=1)))
         robot.set_trial(0)
-        out["explore2"] = phase(lambda: explore(robot))[0]
+        out["explore2"] = phase(lambda: explore(robot, **pinned))[0]
         limits = default_limits(robot, max_force=400, max_normal_force=400, below=0.08, max_acceleration=12)
         out["replay"] = phase(lambda: replay_motion(robot, demo.state, limits))[0]  # type: ignore[attr-defined]
     finally:

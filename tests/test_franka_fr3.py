@@ -204,8 +204,11 @@ def test_replay_of_a_recorded_wipe_prints_its_tracking_error_and_records_it(repl
     max_mm = float(line.split("max ")[1].split(" mm")[0])
     assert 0.0 < mean_mm < 10.0 and max_mm < 25.0, line  # an impedance controller at 3000 N/m, open loop
     ds = LeRobotDataset("hapticlog/replays", root=out)
-    assert ds.num_episodes == 1 and ds.num_frames == WIPE_FRAMES  # no exploration on a real arm
-    rec = HapticDataset.open(out, "replay").sponge_records[0]
+    # no exploration on a real arm: the approach (as planned), the wipe, the retreat (transit)
+    replay = HapticDataset.open(out, "replay")
+    assert ds.num_episodes == 1 and ds.num_frames == len(replay.recorded_episode(0)) > WIPE_FRAMES + planned
+    assert list(replay.episode_lengths()) == [WIPE_FRAMES]
+    rec = replay.sponge_records[0]
     assert rec["completed"] is True and abs(rec["tracking_error"]["mean_m"] * 1000 - mean_mm) < 0.01
     played = HapticDataset.open(out, "replay").episode(0)
     want = HapticDataset.open(demos).episode(0).state[-WIPE_FRAMES:]
@@ -263,6 +266,7 @@ def test_record_demo_on_the_arm_needs_execute_and_refuses_without_contact(sim, t
 def test_server_killed_mid_motion_gives_one_line_and_keeps_the_dataset(replayed, demos, tmp_path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    from hapticlog.dataset.reader import HapticDataset
     from hapticlog.episode import WIPE_FRAMES
 
     out = tmp_path / "replays"
@@ -285,7 +289,7 @@ def test_server_killed_mid_motion_gives_one_line_and_keeps_the_dataset(replayed,
     lines = stderr.strip().splitlines()
     assert len(lines) == 1 and f"franka_fr3 at {server.host}: lost the connection" in lines[0], stderr
     ds = LeRobotDataset("hapticlog/replays", root=out)  # the finished replay is intact
-    assert ds.num_episodes == 1 and ds.num_frames == WIPE_FRAMES
+    assert ds.num_episodes == 1 and list(HapticDataset.open(out, "replay").episode_lengths()) == [WIPE_FRAMES]
 
 
 @pytest.mark.slow

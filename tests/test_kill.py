@@ -79,7 +79,7 @@ def test_kill_9_during_import_mcap_never_loses_the_committed_episodes(tmp_path):
 
     def episode(seed: int) -> Episode:
         r = np.random.default_rng(seed)
-        phase = np.repeat([PHASES.index(p) for p in PHASES], (200, 200, DEMO_FRAMES - 400))
+        phase = np.repeat([PHASES.index(p) for p in ("press", "lateral", "wipe")], (200, 200, DEMO_FRAMES - 400))
         state = 0.3 + 0.01 * r.standard_normal((DEMO_FRAMES, 3))
         return Episode(r.standard_normal((DEMO_FRAMES, 6)), state, state.copy(), phase)
 

@@ -10,6 +10,7 @@ import pytest
 from scipy.optimize import curve_fit
 from typer.testing import CliRunner
 
+from hapticlog.episode import LIFT_FRAMES
 from hapticlog.errors import HapticlogError
 from hapticlog.record.exploration import explore
 from hapticlog.robots.lab import bench
@@ -246,7 +247,7 @@ def test_recorder_records_lab_explorations_and_lab_demonstrations(tmp_path):
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     ds = LeRobotDataset("hapticlog/lab_demos", root=root)
-    assert ds.num_episodes == 2 and ds.num_frames == 2 * 2400
+    assert ds.num_episodes == 2 and ds.num_frames == 2 * (2400 + LIFT_FRAMES)  # the lift recorded
     demos = HapticDataset.open(root, kind="demo")
     assert demos.meta["recording"]["robot"] == "lab_iiwa"
     soft, stiff = demos.episode(0), demos.episode(1)

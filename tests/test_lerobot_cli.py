@@ -86,7 +86,7 @@ def test_lerobot_record_writes_hapticlogs_schema_and_demonstration(lerobot_demo,
     from lerobot.datasets import LeRobotDataset
 
     from hapticlog.dataset.reader import HapticDataset
-    from hapticlog.episode import DEMO_FRAMES
+    from hapticlog.episode import DEMO_FRAMES, LIFT_FRAMES
     from hapticlog.record.demos import record_demos
     from hapticlog.sponges import GRID
 
@@ -101,18 +101,22 @@ def test_lerobot_record_writes_hapticlogs_schema_and_demonstration(lerobot_demo,
     # hapticlog reads it as a demonstration dataset, sponge label included, with nothing added
     got = HapticDataset.open(lerobot_demo, "demo")
     assert [s.name for s in got.sponges] == [SPONGE]
-    assert ds.meta.episodes["length"][0] == DEMO_FRAMES + 1  # one more: the observation after the last action
+    # the lift recorded (transit), and one frame more: the observation after the last action
+    assert ds.meta.episodes["length"][0] == DEMO_FRAMES + LIFT_FRAMES + 1
     assert list(got.episode_lengths()) == [DEMO_FRAMES]
     assert not (lerobot_demo / "meta/hapticlog.json").exists()
 
     # ... and it is hapticlog's own recording of that sponge and seed: LeRobot stores the
     # observation read before each frame's action, and hapticlog reads observation k+1 as frame k
     record_demos(tmp_path / "hl", [GRID[SPONGE]], seed=SEED)
-    want = HapticDataset.open(tmp_path / "hl", "demo").episode(0)
-    ep = got.episode(0)
-    np.testing.assert_array_equal(ep.state, want.state)
-    np.testing.assert_array_equal(ep.force, want.force)
-    np.testing.assert_array_equal(ep.action[:400], want.action[:400])  # the exploration commands
+    mine = HapticDataset.open(tmp_path / "hl", "demo")
+    for ep, want in ((got.episode(0), mine.episode(0)), (got.recorded_episode(0), mine.recorded_episode(0))):
+        np.testing.assert_array_equal(ep.state, want.state)
+        np.testing.assert_array_equal(ep.force, want.force)
+        np.testing.assert_array_equal(ep.phase, want.phase)
+    # the exploration's and the lift's commands
+    n = 400 + LIFT_FRAMES
+    np.testing.assert_array_equal(got.recorded_episode(0).action[:n], mine.recorded_episode(0).action[:n])
 
 
 @pytest.mark.slow
@@ -129,19 +133,20 @@ def test_hapticlog_views_a_lerobot_recording(lerobot_demo, tmp_path):
     assert rrd.stat().st_size > 10_000
 
 
-@pytest.mark.slow
-def test_lerobot_replay_plays_an_episode_on_the_given_sponge(lerobot_demo, tmp_path):
-    args = [
+def _replay_args(root: Path) -> list[str]:
+    return [
         "--robot.type=pybullet_iiwa",
         "--robot.start=contact",
         "--dataset.repo_id=local/demos",
-        f"--dataset.root={lerobot_demo}",
+        f"--dataset.root={root}",
         "--dataset.episode=0",
         "--play_sounds=false",
     ]
-    proc = lerobot("replay", *args, f"--robot.sponge={SPONGE}", tmp=tmp_path)
-    assert "Replaying episode" in proc.stderr
-    bad = lerobot("replay", *args, "--robot.sponge=k9-f9", tmp=tmp_path, check=False)
+
+
+@pytest.mark.slow
+def test_lerobot_replay_refuses_an_unknown_sponge(lerobot_demo, tmp_path):
+    bad = lerobot("replay", *_replay_args(lerobot_demo), "--robot.sponge=k9-f9", tmp=tmp_path, check=False)
     assert bad.returncode != 0 and "unknown sponge 'k9-f9'" in bad.stderr
 
 
@@ -271,20 +276,22 @@ def test_lerobot_train_samples_are_what_lerobots_loader_gives_for_the_2400_delta
     """lerobot-train asks LeRobot's loader for one frame per sample and the pre-processor reads the
     exploration and wipe from the episode's frames (EpisodeWindows): the same tensors, bit for bit,
     as LeRobot's loader returns with delta_timestamps for observation frames 0..399 and action
-    frames 400..2399, from each episode's first frame (the only frame the sampler draws), for a
-    hapticlog recording (2400 frames an episode) and a lerobot-record one (2401)."""
+    frames 440..2439 (after the recorded lift), from each episode's first frame (the only frame the
+    sampler draws), for a hapticlog recording (2440 frames an episode) and a lerobot-record one (2441)."""
     import torch
     from lerobot.datasets import LeRobotDataset
 
+    from hapticlog.episode import LIFT_FRAMES
     from lerobot_policy_haptic_lfd import ACTION_KEY, FORCE_KEY, HapticLfdConfig, HapticLfdError
     from lerobot_policy_haptic_lfd.lerobot_train_haptic_lfd import EpisodeWindows
 
     _, _, demos = step2_inputs
     config = HapticLfdConfig()
-    e, m = config.exploration_frames, config.motion_frames
+    config.transit_frames = LIFT_FRAMES  # what prepare_for_lerobot_train sets for these episodes
+    e, m, t = config.exploration_frames, config.motion_frames, LIFT_FRAMES
     for root in (demos, lerobot_demo):
         fps = LeRobotDataset("local/demos", root=root).meta.fps
-        delta = {FORCE_KEY: [i / fps for i in range(e)], ACTION_KEY: [i / fps for i in range(e, e + m)]}
+        delta = {FORCE_KEY: [i / fps for i in range(e)], ACTION_KEY: [i / fps for i in range(e + t, e + t + m)]}
         theirs = LeRobotDataset("local/demos", root=root, delta_timestamps=delta)
         ours = LeRobotDataset("local/demos", root=root)  # no delta indices: what lerobot-train now loads
         windows = EpisodeWindows.read(ours.meta, config)
@@ -307,14 +314,15 @@ def test_lerobot_train_samples_are_what_lerobots_loader_gives_for_the_2400_delta
 def test_lerobot_train_trains_on_a_lerobot_record_recording(step2_inputs, lerobot_demo):
     from lerobot.datasets import LeRobotDataset
 
-    from hapticlog.episode import DEMO_FRAMES
+    from hapticlog.episode import DEMO_FRAMES, LIFT_FRAMES
     from hapticlog.train.checkpoints import load_checkpoint
 
     tmp, encoder, demos = step2_inputs
     proc = _lerobot_train(tmp, f"--dataset.root={demos}", "--steps=1", f"--output_dir={tmp / 'no_enc'}")
     assert proc.returncode != 0 and "pass --policy.pretrained_encoder=DIR" in proc.stderr
-    # the demonstrator ends lerobot-record's episode after frame 2400, whatever --dataset.episode_time_s
-    assert list(LeRobotDataset("local/demos", root=lerobot_demo).meta.episodes["length"]) == [DEMO_FRAMES + 1]
+    # the demonstrator ends lerobot-record's episode after frame 2440, whatever --dataset.episode_time_s
+    lengths = LeRobotDataset("local/demos", root=lerobot_demo).meta.episodes["length"]
+    assert list(lengths) == [DEMO_FRAMES + LIFT_FRAMES + 1]
     out = tmp / "from_lerobot_record"
     proc = _lerobot_train(
         tmp,
@@ -409,21 +417,23 @@ def test_checkpoints_are_hub_ready_and_load_back_from_a_pushed_folder(step2_inpu
         assert torch.equal(back.state_dict()[name], t)
 
 
-@pytest.mark.slow
-def test_lerobot_record_runs_the_policy_as_hapticlog_replay_does(step2_inputs):
+@pytest.fixture(scope="module")
+def trained_policy(step2_inputs):
     from hapticlog.dataset.reader import HapticDataset
-    from hapticlog.episode import DEMO_FRAMES
-    from hapticlog.replay.player import replay_policy
-    from hapticlog.robots.factory import make_robot_from_spec
-    from hapticlog.sponges import GRID
     from hapticlog.train.api import train_lfd
 
     tmp, encoder, demos = step2_inputs
     ds = HapticDataset.open(demos, "demo")
     idx = [ds.episodes_of_sponge(s)[0] for s in TRAIN]
-    policy = train_lfd(
+    return train_lfd(
         encoder, ds.exploration_forces(indices=idx), ds.wipe_motion(indices=idx), tmp / "policy", progress=False
     )  # the paper's 10000 epochs: a motion smooth enough for the limits
+
+
+@pytest.fixture(scope="module")
+def policy_rollout(step2_inputs, trained_policy):
+    """The trained policy run on the held-out sponge by lerobot-record's policy operator."""
+    tmp = step2_inputs[0]
     root = tmp / "rollout"
     lerobot(
         "record",
@@ -431,7 +441,7 @@ def test_lerobot_record_runs_the_policy_as_hapticlog_replay_does(step2_inputs):
         f"--robot.sponge={HELD_OUT}",
         "--robot.start=contact",
         "--teleop.type=hapticlog_policy",
-        f"--teleop.policy={policy}",
+        f"--teleop.policy={trained_policy}",
         "--dataset.repo_id=local/rollout",
         f"--dataset.root={root}",
         "--dataset.fps=100",
@@ -444,16 +454,172 @@ def test_lerobot_record_runs_the_policy_as_hapticlog_replay_does(step2_inputs):
         "--play_sounds=false",
         tmp=tmp,
     )
-    got = HapticDataset.open(root, "replay").episode(0)  # a policy run, not a demonstration
-    arm = make_robot_from_spec("sim")
+    return root
+
+
+@pytest.fixture(scope="module")
+def hapticlog_replay(trained_policy, tmp_path_factory):
+    """The same policy on the same sponge, played and recorded by `hapticlog replay`, as a user types it."""
+    root = tmp_path_factory.mktemp("hapticlog_replay") / "replays"
+    args = ["replay", "--policy", str(trained_policy), "--sponge", HELD_OUT, "--record-root", str(root)]
+    proc = subprocess.run([str(BIN / "hapticlog"), *args], check=False, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return root
+
+
+@pytest.fixture(scope="module")
+def hapticlog_demo(tmp_path_factory):
+    """SPONGE's demonstration recorded by `hapticlog record demo`, as a user types it."""
+    root = tmp_path_factory.mktemp("hapticlog_record") / "demos"
+    args = ["record", "demo", "--root", str(root), "--sponges", SPONGE, "--seed", str(SEED)]
+    proc = subprocess.run([str(BIN / "hapticlog"), *args], check=False, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return root
+
+
+@pytest.mark.slow
+def test_lerobot_record_runs_the_policy_as_hapticlog_replay_does(policy_rollout, hapticlog_replay):
+    from hapticlog.dataset.reader import HapticDataset
+    from hapticlog.episode import APPROACH_FRAMES, DEMO_FRAMES, LIFT_FRAMES, RETREAT_FRAMES, protocol_phases
+
+    got = HapticDataset.open(policy_rollout, "replay")  # a policy run, not a demonstration
+    want = HapticDataset.open(hapticlog_replay, "replay")
+    # the same run, read in hapticlog's alignment (LeRobot's frames: observation k+1 is frame k)
+    assert list(got.episode_lengths()) == list(want.episode_lengths()) == [DEMO_FRAMES]
+    a, b = got.episode(0), want.episode(0)
+    np.testing.assert_array_equal(a.state, b.state)
+    np.testing.assert_array_equal(a.force, b.force)
+    np.testing.assert_array_equal(a.phase, b.phase)
+    # as recorded: the lift and approach before the wipe and the retreat after it, every frame commanded
+    recorded = got.recorded_episode(0)
+    n = DEMO_FRAMES + LIFT_FRAMES + APPROACH_FRAMES + RETREAT_FRAMES
+    assert len(recorded) == n
+    np.testing.assert_array_equal(recorded.phase, protocol_phases(np.arange(n), LIFT_FRAMES + APPROACH_FRAMES))
+    mine = want.recorded_episode(0)  # hapticlog replay's retreat is as long as it needs (shorter)
+    k = DEMO_FRAMES + LIFT_FRAMES + APPROACH_FRAMES
+    np.testing.assert_array_equal(recorded.action[:k], mine.action[:k])
+
+
+# Loaded at the start of the lerobot-replay process (Python's site hook, a PYTHONPATH folder of its
+# own): it notes every target that reaches the simulated arm, and writes them when the command exits.
+# It wraps SimArm.send_action, below any clipping by the robot's step limit, so a clipped step shows
+# as a command that differs from the recorded action.
+_COMMAND_LOG = """
+import atexit, json, os
+
+from hapticlog.robots.sim import arm
+
+_sent = []
+_original = arm.SimArm.send_action
+
+
+def send_action(self, action):
+    _sent.append([float(action[k]) for k in ("x", "y", "z")])
+    return _original(self, action)
+
+
+arm.SimArm.send_action = send_action
+atexit.register(lambda: open(os.environ["HAPTICLOG_TEST_COMMANDS"], "w").write(json.dumps(_sent)))
+"""
+
+
+def _start_replay(root: Path, sponge: str, tmp: Path) -> tuple[subprocess.Popen, Path]:
+    """`lerobot-replay` of episode 0 as the docs give it, started; the file it writes every target the
+    arm received to."""
+    hook = tmp / "command_log"
+    hook.mkdir(parents=True)
+    (hook / "sitecustomize.py").write_text(_COMMAND_LOG)
+    log = tmp / "commands.json"
+    env = {
+        **_env(tmp),
+        "PYTHONPATH": os.pathsep.join([str(hook), *filter(None, [os.environ.get("PYTHONPATH")])]),
+        "HAPTICLOG_TEST_COMMANDS": str(log),
+    }
+    args = [str(BIN / "lerobot-replay"), *_replay_args(root), f"--robot.sponge={sponge}"]
+    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp), log
+
+
+# every recorder of hapticlog and the sponge it recorded on
+RECORDERS = {
+    "lerobot_demo": SPONGE,  # lerobot-record --teleop.type=hapticlog_demonstrator
+    "hapticlog_demo": SPONGE,  # hapticlog record demo
+    "policy_rollout": HELD_OUT,  # lerobot-record --teleop.type=hapticlog_policy
+    "hapticlog_replay": HELD_OUT,  # hapticlog replay --policy ... --record-root
+}
+
+
+@pytest.mark.slow
+def test_lerobot_replay_sends_every_recording_within_the_arms_step_limit(request, tmp_path):
+    """A recording's actions are the whole command history (issue 25): replayed by lerobot-replay,
+    every target the arm receives (the contact search at connect, then each recorded action) is
+    within one step limit of the one before, the limit the robot declares
+    (`--robot.max_relative_target`), and the arm receives exactly the recorded actions (nothing
+    clipped), for the output of every recorder. Before the lift and approach were recorded frames,
+    action 400 jumped ~35 mm. The four replays run at once: each is paced at 100 Hz, mostly waiting."""
+    import json
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from hapticlog.robots import PyBulletIiwaConfig
+
+    roots = {name: request.getfixturevalue(name) for name in RECORDERS}
+    started = {name: _start_replay(roots[name], sponge, tmp_path / name) for name, sponge in RECORDERS.items()}
+    for name, (proc, log) in started.items():
+        _, stderr = proc.communicate(timeout=600)
+        assert proc.returncode == 0 and "Replaying episode" in stderr, f"{name}: {stderr[-3000:]}"
+        sent = np.array(json.loads(log.read_text()), dtype=float).reshape(-1, 3)
+        files = sorted(roots[name].glob("data/*/*.parquet"))
+        table = pa.concat_tables(pq.read_table(f, columns=["episode_index", "action"]) for f in files)
+        episodes = table.column("episode_index").to_numpy()
+        actions = np.stack(table.column("action").to_numpy(zero_copy_only=False))[episodes == 0]
+        np.testing.assert_array_equal(sent[-len(actions) :], actions.astype(float), err_msg=name)
+        limit = PyBulletIiwaConfig(sponge=RECORDERS[name]).max_relative_target
+        steps = np.linalg.norm(np.diff(sent, axis=0), axis=1)
+        worst = int(steps.argmax())
+        frame = worst + 1 - (len(sent) - len(actions))  # the recorded frame whose action made the step
+        assert steps[worst] <= limit, (
+            f"{name}: a step of {steps[worst] * 1000:.1f} mm to action[{frame}], over the arm's "
+            f"{limit * 1000:.1f} mm limit"
+        )
+
+
+@pytest.mark.slow
+def test_the_policy_operators_force_stop_is_recorded_frames_within_the_step_limit(trained_policy, monkeypatch):
+    """The policy operator as lerobot-record's loop drives it (observation, get_action, send_action),
+    in this process, with a normal-force limit the wipe exceeds: the stop's hold and lift are played
+    one target per frame (never by the operator itself), every step within the arm's limit (no
+    clipping), and the arm ends lifted clear, holding still, after the episode's 2741 frames."""
+    import dataclasses
+
+    from lerobot_teleoperator_hapticlog.policy_operator import HapticlogPolicy, HapticlogPolicyConfig
+
+    from hapticlog.episode import APPROACH_FRAMES, DEMO_FRAMES, LIFT_FRAMES, RETREAT_FRAMES
+    from hapticlog.replay import player
+    from hapticlog.robots import PyBulletIiwaConfig
+    from hapticlog.robots.pybullet_iiwa import PyBulletIiwa
+
+    limits_of = player.default_limits
+    # 3 N: the approach is in free air, the wipe presses harder (~10 N on this sponge)
+    monkeypatch.setattr(player, "default_limits", lambda arm: dataclasses.replace(limits_of(arm), max_normal_force=3.0))
+    arm = PyBulletIiwa(PyBulletIiwaConfig(sponge=HELD_OUT, start="contact"))
     arm.connect()
+    teleop = HapticlogPolicy(HapticlogPolicyConfig(policy=str(trained_policy)))
+    teleop.connect()
+    sent, z = [], []
     try:
-        want = replay_policy(arm, policy, GRID[HELD_OUT]).episode
+        for _ in range(DEMO_FRAMES + LIFT_FRAMES + APPROACH_FRAMES + RETREAT_FRAMES + 1):
+            arm.get_observation()
+            action = teleop.get_action()
+            sent.append(arm.send_action(action))  # what reached the arm: clipped, if a step were too long
+            z.append(arm.get_observation()["z"])
     finally:
         arm.disconnect()
-    assert len(want) == DEMO_FRAMES
-    # the same run, read in hapticlog's alignment (LeRobot's 2401 frames: observation k+1 is frame k)
-    assert len(got) == DEMO_FRAMES
-    np.testing.assert_array_equal(got.state, want.state)
-    np.testing.assert_array_equal(got.force, want.force)
-    np.testing.assert_array_equal(got.phase, want.phase)
+    assert teleop._stopped, "the 3 N limit stopped the wipe"
+    commanded = np.array([[a[k] for k in "xyz"] for a in sent])
+    steps = np.linalg.norm(np.diff(commanded, axis=0), axis=1)
+    assert steps.max() <= arm.config.max_relative_target
+    wipe = slice(400 + LIFT_FRAMES + APPROACH_FRAMES, DEMO_FRAMES + LIFT_FRAMES + APPROACH_FRAMES)
+    lowest = min(z[wipe])
+    assert z[-1] > lowest + 0.04  # lifted clear (lift_height 5 cm) ...
+    np.testing.assert_array_equal(commanded[-20:], commanded[-1:].repeat(20, axis=0))  # ... and holding there

@@ -61,10 +61,10 @@ def test_a_start_away_from_contact_is_refused_and_leaves_no_folder(tmp_path):
 
 
 def test_a_timer_shorter_than_the_episode_is_refused_before_recording(tmp_path):
-    # 2401 frames at 100 Hz are 24 s on any machine: 20 s ends every episode before its protocol does
+    # 2441 frames at 100 Hz are 24.4 s on any machine: 20 s ends every episode before its protocol does
     root = tmp_path / "demos"
     proc, seconds = _record(tmp_path, root, dataset__episode_time_s="20")
-    _refused_at_parse(proc, seconds, root, "--dataset.episode_time_s=20: the hapticlog_demonstrator episode is 2401")
+    _refused_at_parse(proc, seconds, root, "--dataset.episode_time_s=20: the hapticlog_demonstrator episode is 2441")
     assert "measured now" in proc.stderr and "use --dataset.episode_time_s=" in proc.stderr
 
 

@@ -261,10 +261,10 @@ def test_lerobot_merges_a_lerobot_recording_with_a_hapticlog_dataset(recorded, t
     )
     ds = LeRobotDataset("local/merged", root=out)
     assert ds.meta.total_episodes == 2
-    assert list(ds.meta.episodes["length"]) == [2401, 2400]
+    assert list(ds.meta.episodes["length"]) == [2441, 2440]  # the lift recorded by both
     assert ds.meta.features["label.sponge"]["info"] == {"hapticlog_kind": "demo"}
     assert "observation.sponge" not in ds.meta.features
-    assert ds[0]["observation.force"].shape == (6,) and ds[2401]["observation.force"].shape == (6,)
+    assert ds[0]["observation.force"].shape == (6,) and ds[2441]["observation.force"].shape == (6,)
     assert ds[0]["label.sponge"].shape == (3,)
     with pytest.raises(HapticlogError, match=r"recorded by lerobot-record \(episode 0.*hapticlog dataset merge") as err:
         HapticDataset.open(out)

@@ -17,6 +17,7 @@ from typer.testing import CliRunner
 
 from hapticlog.cli import app
 from hapticlog.dataset.reader import HapticDataset
+from hapticlog.episode import LIFT_FRAMES
 from hapticlog.record.recorder import record_exploration
 
 runner = CliRunner()
@@ -135,9 +136,12 @@ def test_record_demo_episodes_and_append(tmp_path):
     result = runner.invoke(app, ["record", "demo", "--root", str(root), "--sponges", "k1-f2"])
     assert result.exit_code == 0, result.output
     ds = LeRobotDataset("hapticlog/demos", root=root)
-    assert ds.num_episodes == 3 and ds.num_frames == 3 * 2400
-    assert [ds[i]["task"] for i in (0, 399, 400, 2399)] == ["press", "lateral", "wipe", "wipe"]
+    # each episode as recorded: the exploration, the lift (transit: the arm's whole command history), the wipe
+    assert ds.num_episodes == 3 and ds.num_frames == 3 * (2400 + LIFT_FRAMES)
+    frames = (0, 399, 400, 399 + LIFT_FRAMES, 400 + LIFT_FRAMES, 2399 + LIFT_FRAMES)
+    assert [ds[i]["task"] for i in frames] == ["press", "lateral", "transit", "transit", "wipe", "wipe"]
     demos = HapticDataset.open(root, kind="demo")
+    assert list(demos.episode_lengths()) == [2400] * 3  # read back as the protocol's frames
     assert [s.name for s in demos.sponges] == ["k1-f1", "k4-f3", "k1-f2"]
     assert demos.episodes_of_sponge("k1-f2") == [2]
     wipe_fz = demos.episode(0).force[700:, 2].mean(), demos.episode(1).force[700:, 2].mean()

@@ -9,7 +9,14 @@ import pytest
 from typer.testing import CliRunner
 
 from hapticlog.cli import app
-from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, WIPE_FRAMES
+from hapticlog.episode import (
+    APPROACH_FRAMES,
+    DEMO_FRAMES,
+    EXPLORATION_FRAMES,
+    LIFT_FRAMES,
+    WIPE_FRAMES,
+    protocol_phases,
+)
 from hapticlog.errors import HapticlogError
 from hapticlog.record.demos import record_demos
 from hapticlog.replay.player import find_reference, replay_dataset, replay_metrics, replay_motion
@@ -108,7 +115,13 @@ def test_too_deep_press_on_stiff_sponge_stops_holds_and_lifts(robot):
 def test_replaying_a_demo_reproduces_its_force_profile(robot, demos):
     run = replay_dataset(robot, demos, 0)
     assert run.result.completed and run.result.stop is None
-    assert len(run.episode) == DEMO_FRAMES
+    assert len(run.episode.protocol()) == DEMO_FRAMES
+    # as recorded: exploration, lift, approach (held to APPROACH_FRAMES), wipe, retreat
+    assert (
+        len(run.result.approach) == APPROACH_FRAMES and len(run.episode) > DEMO_FRAMES + LIFT_FRAMES + APPROACH_FRAMES
+    )
+    phases = protocol_phases(np.arange(len(run.episode)), LIFT_FRAMES + APPROACH_FRAMES)  # retreat: transit to the end
+    np.testing.assert_array_equal(run.episode.phase, phases)
     _, ref = find_reference(demos, GRID["k2-f2"])
     m = replay_metrics(run.result.episode, ref)
     # Measured (see docs/replay.md): motion ~2.4 mm, fz ~0.18 N, force vector ~0.41 N.
@@ -141,8 +154,10 @@ def test_cli_replay_dataset_records_a_lerobot_episode(demos, tmp_path):
     fz_rmse = float(result.output.split("normal-force RMSE")[1].split()[0])
     assert 0.0 < fz_rmse < 0.4
     ds = LeRobotDataset("hapticlog/r", root=out)
-    assert ds.num_episodes == 1 and ds.num_frames == DEMO_FRAMES
     ours = HapticDataset.open(out, "replay")
+    recorded = ours.recorded_episode(0)  # the approach and retreat too: the whole command history
+    assert ds.num_episodes == 1 and ds.num_frames == len(recorded) > DEMO_FRAMES + LIFT_FRAMES + APPROACH_FRAMES
+    assert list(ours.episode_lengths()) == [DEMO_FRAMES]
     assert ours.sponges[0].name == "k2-f2"
     rec = ours.sponge_records[0]
     assert rec["source"]["episode"] == 0 and rec["completed"] is True

@@ -108,6 +108,10 @@ def test_config_is_registered_and_lerobot_factory_builds_it():
     assert type(make_robot(cfg)) is PyBulletIiwa
     with pytest.raises(ValueError):
         PyBulletIiwa(PyBulletIiwaConfig(stiffness=5000.0))
+    for bad in (0.0, -0.001, 0.05, float("nan")):  # the step limit: in (0, 20 mm], the iiwa's hard speed
+        with pytest.raises(HapticlogError, match="max_relative_target"):
+            PyBulletIiwaConfig(max_relative_target=bad)
+    assert PyBulletIiwaConfig(max_relative_target=None).max_relative_target is None  # no limit (the study's)
 
 
 def test_robot_io(robot):
@@ -132,10 +136,17 @@ def test_robot_io(robot):
     a, b = robot.get_observation(), robot.get_observation()
     assert a == b  # reading does not advance time
     home = robot.home_position
-    sent = robot.send_action({"x": home[0], "y": home[1], "z": home[2] + 0.01})
-    assert sent == pytest.approx({"x": home[0], "y": home[1], "z": home[2] + 0.01})
+    goal = {"x": home[0], "y": home[1], "z": home[2] + 0.01}
+    # 10 mm in one action is longer than the arm's declared step limit (--robot.max_relative_target,
+    # 2.5 mm): clipped to it, from the home position after the reset, and the clipped action returned
+    step = robot.config.max_relative_target
+    assert step == 0.0025
+    sent = robot.send_action(goal)
+    assert sent == pytest.approx({"x": home[0], "y": home[1], "z": home[2] + step})
+    assert robot.send_action(goal)["z"] == pytest.approx(sent["z"] + step)  # then from the last target
     for _ in range(20):
-        robot.send_action(sent)
+        sent = robot.send_action(goal)
+    assert sent == pytest.approx(goal)
     assert robot.get_observation()["z"] == pytest.approx(home[2] + 0.01, abs=2e-4)
     with pytest.raises(HapticlogError):
         robot.send_action({"x": 0.5, "y": 0.0})

@@ -31,7 +31,7 @@ def view(
     from hapticlog.dataset.reader import HapticDataset
 
     ds = HapticDataset.open(root)
-    ep = ds.episode(episode)  # refuses an out-of-range index, naming the valid range
+    ep = ds.recorded_episode(episode)  # every frame, transit too; refuses an out-of-range index, naming the valid range
     sponge = ds.sponges[episode]
     recording = ds.meta.get("recording") or {}
     table_height = float(recording.get("table_height", DEFAULT_TABLE_HEIGHT))

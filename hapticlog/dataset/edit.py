@@ -36,7 +36,7 @@ def _write(out: Path, kind: str, picked: list[tuple[HapticDataset, int]], record
     ) as writer:
         for ds, i in picked:
             extra = {k: v for k, v in ds.sponge_records[i].items() if k not in _LABEL_KEYS}
-            writer.add_episode(ds.episode(i), ds.sponges[i], {**extra, "copied_from": [str(ds.root), i]})
+            writer.add_episode(ds.recorded_episode(i), ds.sponges[i], {**extra, "copied_from": [str(ds.root), i]})
     return len(picked)
 
 

@@ -45,7 +45,14 @@ import numpy.typing as npt
 
 from hapticlog.dataset.files import HAPTICLOG_META
 from hapticlog.dataset.labels import OLD_SPONGE_KEY, feature_kind, sponge_key
-from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, protocol_phases
+from hapticlog.episode import (
+    APPROACH_FRAMES,
+    DEMO_FRAMES,
+    EXPLORATION_FRAMES,
+    LIFT_FRAMES,
+    RETREAT_FRAMES,
+    protocol_phases,
+)
 from hapticlog.errors import HapticlogError
 
 ROBOT_TYPES = ("pybullet_iiwa", "lab_iiwa")
@@ -67,9 +74,18 @@ def _info(root: Path) -> dict[str, Any]:
     return info if isinstance(info, dict) else {}
 
 
-# the lengths of a lerobot-record episode of hapticlog's operators (record_checks.episode_frames):
-# through frame 2400 from frame 0, or from the wipe; hapticlog's own episodes are never these
-LEROBOT_RECORD_LENGTHS = (DEMO_FRAMES + 1, DEMO_FRAMES + 1 - EXPLORATION_FRAMES)
+# The lengths of a lerobot-record episode of hapticlog's operators (record_checks.episode_frames), each
+# with the transit frames it records before its wipe (hapticlog.episode; a recording's phases come from
+# its frame numbers): the protocol's frames and the one more LeRobot's alignment needs, and the lift
+# (and the policy's approach and retreat) recorded since issue 25; without them in recordings made
+# before, or from the wipe (`--teleop.explore=false`, no lift). hapticlog's own episodes are never these.
+LEROBOT_RECORD_TRANSIT = {
+    DEMO_FRAMES + 1 + LIFT_FRAMES: LIFT_FRAMES,  # hapticlog_demonstrator
+    DEMO_FRAMES + 1 + LIFT_FRAMES + APPROACH_FRAMES + RETREAT_FRAMES: LIFT_FRAMES + APPROACH_FRAMES,  # hapticlog_policy
+    DEMO_FRAMES + 1: 0,  # either, recorded before issue 25
+    DEMO_FRAMES + 1 - EXPLORATION_FRAMES: 0,  # hapticlog_demonstrator --teleop.explore=false
+}
+LEROBOT_RECORD_LENGTHS = tuple(LEROBOT_RECORD_TRANSIT)
 
 
 def _old_marked(info: dict[str, Any]) -> str | None:
@@ -164,5 +180,9 @@ def align_frames(cols: dict[str, npt.NDArray[Any]], observation_keys: tuple[str,
     if np.any(first & last):
         raise HapticlogError(f"episode {ep[first & last][0]} has one frame: no observation after its action")
     out = {key: (v[~first] if key in observation_keys else v[~last]) for key, v in cols.items()}
-    out["phase"] = protocol_phases(out["frame_index"])
+    # each episode's transit frames before its wipe, by its length (LEROBOT_RECORD_TRANSIT)
+    starts = np.flatnonzero(first)
+    lengths = np.diff(np.r_[starts, len(ep)])
+    transit = np.repeat([LEROBOT_RECORD_TRANSIT.get(int(n), 0) for n in lengths], lengths - 1)
+    out["phase"] = protocol_phases(out["frame_index"], transit)
     return out

@@ -28,6 +28,7 @@ from hapticlog.episode import (
     PHASES,
     PRESS_FRAMES,
     STATE_KEY,
+    TRANSIT,
     Episode,
     protocol_phases,
 )
@@ -106,7 +107,12 @@ def a_type(name: str) -> str:
 
 class HapticDataset:
     """Read side: the frames of a hapticlog dataset as numpy arrays, straight from the parquet
-    files (LeRobotDataset would work too but builds torch tensors and an HF cache per load)."""
+    files (LeRobotDataset would work too but builds torch tensors and an HF cache per load).
+
+    `episode(i)`, `episode_lengths()`, `exploration_forces()` and `wipe_motion()` are the protocol's
+    frames (exploration, wipe): the transit frames a recording holds between them (the lift, a
+    replay's approach and retreat; hapticlog.episode) are left out. `recorded_episode(i)` is every
+    frame as recorded, what a copy of the episode or a view of the recording shows."""
 
     def __init__(
         self,
@@ -121,12 +127,14 @@ class HapticDataset:
         self.kind: str = hl_meta["kind"]
         self.meta = hl_meta
         self.info = info
-        self._columns = table
+        self._recorded = table
+        keep = table["phase"] != TRANSIT
+        self._columns = table if keep.all() else {key: v[keep] for key, v in table.items()}
         self.sponges = sponges
         self.sponge_records = sponge_extra
-        ep = table["episode_index"]
-        self._bounds = np.flatnonzero(np.diff(ep, prepend=-1, append=-2))  # start of each episode + end
-        self.num_episodes = len(self._bounds) - 1
+        self._bounds = _episode_bounds(self._columns["episode_index"])
+        self._recorded_bounds = _episode_bounds(table["episode_index"])
+        self.num_episodes = len(self._recorded_bounds) - 1
 
     @classmethod
     def open(cls, root: str | Path, kind: str | None = None) -> HapticDataset:
@@ -171,10 +179,14 @@ class HapticDataset:
             )
 
     def episode(self, index: int) -> Episode:
+        """Episode `index`'s protocol frames (no transit)."""
         self._check_index(index)
-        a, b = self._bounds[index], self._bounds[index + 1]
-        c = self._columns
-        return Episode(c[FORCE_KEY][a:b], c[STATE_KEY][a:b], c[ACTION_KEY][a:b], c["phase"][a:b])
+        return _episode(self._columns, self._bounds, index)
+
+    def recorded_episode(self, index: int) -> Episode:
+        """Episode `index` as recorded, transit frames included."""
+        self._check_index(index)
+        return _episode(self._recorded, self._recorded_bounds, index)
 
     def episode_lengths(self) -> npt.NDArray[np.int64]:
         return np.diff(self._bounds)
@@ -207,6 +219,15 @@ class HapticDataset:
         return [i for i, s in enumerate(self.sponges) if s.name == name]
 
 
+def _episode_bounds(episode_index: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    return np.flatnonzero(np.diff(episode_index, prepend=-1, append=-2))  # start of each episode + end
+
+
+def _episode(c: dict[str, npt.NDArray[Any]], bounds: npt.NDArray[np.int64], index: int) -> Episode:
+    a, b = bounds[index], bounds[index + 1]
+    return Episode(c[FORCE_KEY][a:b], c[STATE_KEY][a:b], c[ACTION_KEY][a:b], c["phase"][a:b])
+
+
 _FLOAT_KEYS = (FORCE_KEY, STATE_KEY, ACTION_KEY)
 # LeRobot's own default tolerance_s (LeRobotDataset) for a timestamp against frame_index / fps
 TIMESTAMP_TOLERANCE_S = 1e-4
@@ -214,21 +235,24 @@ TIMESTAMP_TOLERANCE_S = 1e-4
 
 def _check_phases(root: Path, cols: dict[str, npt.NDArray[Any]]) -> None:
     """Every frame's task follows the protocol: a press or lateral frame is at its protocol frame
-    number (0-199, 200-399), and once an episode is wiping it keeps wiping (a replay of a recorded
-    wipe is all wipe). Swapped indices in meta/tasks.parquet would otherwise relabel every frame
-    without a trace."""
+    number (0-199, 200-399), and once an episode is past its exploration (wiping, or in transit:
+    the lift, a replay's approach and retreat) it does not explore again (a replay of a recorded
+    wipe is all wipe and transit). Swapped indices in meta/tasks.parquet would otherwise relabel
+    every frame without a trace."""
     phase, frame, episode = cols["phase"], cols["frame_index"], cols["episode_index"]
-    wipe = PHASES.index("wipe")
-    misplaced = (phase != wipe) & (phase != protocol_phases(frame))
+    exploring = (phase == PHASES.index("press")) | (phase == PHASES.index("lateral"))
+    misplaced = exploring & (phase != protocol_phases(frame))
+    stage = np.where(exploring, phase, len(PHASES))  # press < lateral < (wipe and transit, in any order)
     same_episode = np.r_[False, episode[1:] == episode[:-1]]
-    backwards = same_episode & (phase < np.r_[phase[:1], phase[:-1]])
+    backwards = same_episode & (stage < np.r_[stage[:1], stage[:-1]])
     wrong = np.flatnonzero(misplaced | backwards)
     if len(wrong):
         j = wrong[0]
         raise HapticlogError(
             f"{root}: episode {episode[j]} frame {frame[j]} is labelled {PHASES[phase[j]]!r}, which hapticlog's "
             f"protocol does not put there (frames 0-{PRESS_FRAMES - 1} press, {PRESS_FRAMES}-{EXPLORATION_FRAMES - 1} "
-            f"lateral, then wipe to the end): meta/tasks.parquet or the data's task_index was edited; {RESTORE}"
+            f"lateral, then wipe and transit to the end): meta/tasks.parquet or the data's task_index was edited; "
+            f"{RESTORE}"
         )
 
 

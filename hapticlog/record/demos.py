@@ -67,9 +67,13 @@ def record_demos(
     resume: bool = False,
     on_episode: Callable[[int, Episode, object], None] | None = None,
     prompt: Callable[[str], None] | None = None,
+    lift_frames: int | None = None,
 ) -> RecordSummary:
-    """For each sponge, one 2400-frame episode: the standard exploration (frames 0-399), then a
-    kinaesthetic demonstration (frames 400-2399, `wipe`). Appends to an existing demo dataset.
+    """For each sponge, one episode: the standard exploration (frames 0-399), the lift clear of the
+    sponge (`LIFT_FRAMES` frames, phase `transit`, recorded so that the actions are the arm's whole
+    command history), then a kinaesthetic demonstration (2000 frames, `wipe`): 2440 frames, read back
+    as the protocol's 2400. Appends to an existing demo dataset. `lift_frames` is the previous study's
+    (hapticlog.study.config.STUDY_LIFT_FRAMES); by default hapticlog.episode.LIFT_FRAMES.
 
     A dataset holds one demonstration per sponge: a sponge it already holds is refused, unless
     `resume`, which skips those and records the rest (the way to finish an interrupted run).
@@ -79,6 +83,7 @@ def record_demos(
     sponge (mount it, then go), and the loop is always paced to 100 Hz.
     """
     from hapticlog.dataset.reader import HapticDataset
+    from hapticlog.episode import LIFT_FRAMES
     from hapticlog.record.demonstrator import DemonstratorConfig, check_wipe, demonstrate, record_kinaesthetic
     from hapticlog.record.exploration import explore
     from hapticlog.robots.pacing import PacedRobot
@@ -150,7 +155,11 @@ def record_demos(
                         cast(SimulatedRobot, robot).set_sponge(sponge)  # is_simulated looks through proxies
                     elif prompt is not None:
                         prompt(f"mount sponge {sponge.name or sponge}, then press Enter")
-                    exploration = explore(PacedRobot(robot) if self_paced else robot)
+                    exploration = explore(
+                        PacedRobot(robot) if self_paced else robot,
+                        record_lift=True,
+                        lift_frames=LIFT_FRAMES if lift_frames is None else lift_frames,
+                    )
                     if not simulated and prompt is not None:
                         prompt("press Enter, then wipe the table in circles for 20 s (the arm goes compliant)")
                     # a fresh pacer for the demonstration, so the prompt's pause is not a "period"

@@ -17,10 +17,14 @@
    from the contact frame's target, for 2 s (2 cm).
 4. Lateral, 200 frames, phase `lateral`: holding the target depth reached at the end of the press,
    the target moves along +x at 0.05 m/s for 1 s, then -0.05 m/s for 1 s (back to the start x).
-5. Lift (not recorded): the target rises (smoothstep profile) in `LIFT_FRAMES` frames to
-   `LIFT_CLEARANCE_M` above the contact height, clear of the table, so a demonstration can follow.
-   The servo lags the target by ~33 ms, so the arm is still rising for ~0.2 s after `explore`
-   returns; the next `reset_to_home()` or the demonstrator's settle time absorbs that.
+5. Lift: the target rises (smoothstep profile) in `LIFT_FRAMES` frames (hapticlog.episode: 40,
+   every step under 1.9 mm, within the arms' 2.5 mm step limit) to `LIFT_CLEARANCE_M` above the
+   contact height, clear of the table, so a demonstration can follow. With `record_lift` the
+   returned episode ends with these frames, phase `transit` (what a demonstration recording stores,
+   so that its actions are the whole command history). The servo lags the target by ~33 ms; the next
+   `reset_to_home()` or the demonstrator's settle time absorbs what is left of the rise.
+   `lift_frames` is for the registered study only, which ran with a 10-frame lift (7.5 mm steps)
+   before recordings kept their lift (hapticlog.study.config.STUDY_LIFT_FRAMES).
 
 Each recorded frame: action = the commanded target sent in that period, then the observation
 measured at the end of the period: force = tared wrench (fx, fy, fz, tx, ty, tz), state = measured
@@ -31,14 +35,15 @@ equivalent `frame` a caller passes (the simulated arm's `control_frame`).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 
 from hapticlog.episode import (
     FPS,
     LATERAL_FRAMES,
+    LIFT_FRAMES,
     PRESS_FRAMES,
+    TRANSIT,
     Episode,
     exploration_phases,
     xyz_action,
@@ -47,14 +52,9 @@ from hapticlog.robots.contact import F64, PRESS_SPEED, Frame, robot_frame, start
 from hapticlog.robots.protocol import ArmRobot
 
 LATERAL_SPEED = 0.05  # m/s, along x
-LIFT_FRAMES = 10
 LIFT_CLEARANCE_M = 0.03
 
 _DT = 1.0 / FPS
-
-
-def _act(robot: ArmRobot, target: F64) -> dict[str, Any]:
-    return robot.send_action(xyz_action(target))
 
 
 def advance_exploration(target: F64, i: int) -> None:
@@ -67,21 +67,24 @@ def advance_exploration(target: F64, i: int) -> None:
         target[0] -= LATERAL_SPEED * _DT
 
 
-def lift_targets(target: F64, z_contact: float) -> list[F64]:
-    """Step 5 (not recorded): the targets that lift the sponge clear after the exploration."""
+def lift_targets(target: F64, z_contact: float, frames: int = LIFT_FRAMES) -> list[F64]:
+    """Step 5: the targets that lift the sponge clear after the exploration."""
     z0, z1 = target[2], z_contact + LIFT_CLEARANCE_M
     out: list[F64] = []
-    for j in range(1, LIFT_FRAMES + 1):
-        u = j / LIFT_FRAMES
+    for j in range(1, frames + 1):
+        u = j / frames
         # smoothstep: no velocity jump at the end
         out.append(np.array([target[0], target[1], z0 + (z1 - z0) * u * u * (3.0 - 2.0 * u)]))
     return out
 
 
-def explore(robot: ArmRobot, frame: Frame | None = None) -> Episode:
+def explore(
+    robot: ArmRobot, frame: Frame | None = None, *, record_lift: bool = False, lift_frames: int = LIFT_FRAMES
+) -> Episode:
     """Steps 1-5 on `robot`; `frame` is its control period (hapticlog.robots.contact.Frame), by
     default `send_action` then `get_observation`. The recorder's workers pass the simulated arm's
-    `control_frame`: the same values without a dict per call (docs/benchmarks.md)."""
+    `control_frame`: the same values without a dict per call (docs/benchmarks.md). The episode is
+    the 400 exploration frames, then with `record_lift` the lift's (phase `transit`)."""
     frame = frame or robot_frame(robot)
     target, z_contact = start_exploration(robot, frame)
     sent: list[Sequence[float]] = []
@@ -91,8 +94,16 @@ def explore(robot: ArmRobot, frame: Frame | None = None) -> Episode:
         a, o = frame(target)
         sent.append(a)
         measured.append(o)
-    for lift in lift_targets(target, z_contact):
-        _act(robot, lift)
+    phases = exploration_phases()
+    for lift in lift_targets(target, z_contact, lift_frames):
+        if record_lift:
+            a, o = frame(lift)
+            sent.append(a)
+            measured.append(o)
+        else:  # no measurement: a lab sensor's noise draws stay the ones the study's runs drew
+            robot.send_action(xyz_action(lift))
+    if record_lift:
+        phases = np.r_[phases, np.full(lift_frames, TRANSIT)]
     # One conversion per episode, not one row assignment per frame; float64 as the rows were.
     obs = np.array(measured, dtype=float)
-    return Episode(obs[:, 3:], obs[:, :3], np.array(sent, dtype=float), exploration_phases())
+    return Episode(obs[:, 3:], obs[:, :3], np.array(sent, dtype=float), phases)

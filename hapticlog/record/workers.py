@@ -41,7 +41,10 @@ def explore_sponge(robot: SimArm, seed: int, index: int) -> Episode:
     from hapticlog.record.exploration import explore
 
     robot.set_sponge(random_sponge(seed, index))
-    return explore(robot, robot.control_frame)  # the same values as the dict API, ~1/3 of its cost
+    # control_frame: the same values as the dict API, ~1/3 of its cost; no lift: the next episode's
+    # reset_to_home() would undo it (every exploration starts from the identical state), and the
+    # exploration dataset records frames 0-399 only
+    return explore(robot, robot.control_frame, lift_frames=0)
 
 
 def _worker_explore(task: tuple[int, int]) -> tuple[int, Episode]:

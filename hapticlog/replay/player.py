@@ -25,12 +25,15 @@ import numpy as np
 import numpy.typing as npt
 
 from hapticlog.episode import (
+    APPROACH_FRAMES,
     DEMO_FRAMES,
     EXPLORATION_FRAMES,
     PHASES,
+    TRANSIT,
     WIPE_FRAMES,
     WRENCH_NAMES,
     Episode,
+    frames_episode,
     xyz,
     xyz_action,
 )
@@ -45,6 +48,7 @@ from hapticlog.replay.safety import (
     check_trajectory,
     hard_limits_of,
     hold_and_lift,
+    hold_and_lift_targets,
 )
 from hapticlog.robots.factory import is_simulated
 from hapticlog.robots.pacing import JitterReport, PacedRobot
@@ -60,6 +64,9 @@ FrameCallback = Callable[[int, F64, dict[str, Any]], None]
 @dataclasses.dataclass
 class ReplayResult:
     episode: Episode  # the played frames (phase wipe): action = commanded, state/force = measured
+    # every frame commanded, as recorded: the approach (phase transit), the played frames (wipe), then
+    # the hold and lift after a force stop or the retreat (transit), so its actions are the whole history
+    recorded: Episode
     planned_frames: int  # len(motion)
     approach: F64  # (N, 3) commanded approach from the start position to motion[0]
     start: F64  # (3,) measured position before anything moved
@@ -79,10 +86,10 @@ class ReplayRun:
     """A replay of a policy or a dataset episode: the recorded episode and what it came from."""
 
     result: ReplayResult
-    episode: Episode  # recorded: exploration (if run) + played frames
+    episode: Episode  # recorded: exploration and its lift (if run), then result.recorded
     sponge: Sponge
     motion: F64  # (2000, 3) the commanded wipe motion
-    exploration: Episode | None
+    exploration: Episode | None  # the 400 exploration frames, if run
     source: dict[str, str | int]  # {"policy": dir} or {"dataset": dir, "episode": index}
 
 
@@ -106,11 +113,18 @@ def check_motion(robot: object, motion: npt.ArrayLike, limits: SafetyLimits) -> 
 
 
 def plan_motion(
-    robot: ArmRobot, motion: npt.ArrayLike, limits: SafetyLimits, start: npt.ArrayLike | None = None
+    robot: ArmRobot,
+    motion: npt.ArrayLike,
+    limits: SafetyLimits,
+    start: npt.ArrayLike | None = None,
+    *,
+    approach_frames: int | None = None,
 ) -> tuple[F64, F64]:
     """Check the motion (`check_motion`), read the current position (no motion) unless `start` is
     given (where the arm will be: a dry run of an arm that goes home first), plan the approach to
     motion[0] and check the whole plan (approach + motion, from the start) against the limits.
+    With `approach_frames` an approach that needs fewer frames first holds the start for the rest
+    (hapticlog.episode.APPROACH_FRAMES: the length lerobot-record's policy operator records).
     Returns (start, approach); raises SafetyError."""
     motion = check_motion(robot, motion, limits)
     start = xyz(robot.get_observation()) if start is None else np.asarray(start, dtype=float)
@@ -120,6 +134,8 @@ def plan_motion(
             f"{np.round(limits.box_min, 4).tolist()} .. {np.round(limits.box_max, 4).tolist()}; move it into the box first"
         )
     approach = approach_path(start, motion[0], limits)
+    if approach_frames is not None and len(approach) < approach_frames:
+        approach = np.concatenate([np.repeat(start[None], approach_frames - len(approach), axis=0), approach])
     check_trajectory(np.concatenate([approach, motion]), limits, start_xyz=start)
     return start, approach
 
@@ -132,18 +148,21 @@ def replay_motion(
     *,
     on_frame: FrameCallback | None = None,
     retreat: bool = True,
+    approach_frames: int | None = None,
 ) -> ReplayResult:
     """Check, approach, then play `motion` (T, 3) open loop at 100 Hz, stopping on excess force.
 
     Nothing is sent to the robot before the whole plan passed `check_trajectory`. The approach is a
-    minimum-jerk line from the measured position to motion[0] at half the speed/acceleration limits
-    (not recorded). Each playback frame: send motion[i], then measure. On a force over the limit
-    (approach or playback) the playback ends: hold, lift clear (`hold_and_lift`). After a complete
-    playback the arm rises vertically by `limits.lift_height` (`retreat`, not recorded).
+    minimum-jerk line from the measured position to motion[0] at half the speed/acceleration limits,
+    held first to `approach_frames` if given (`plan_motion`). Each playback frame: send motion[i],
+    then measure. On a force over the limit (approach or playback) the playback ends: hold, lift
+    clear (`hold_and_lift`). After a complete playback the arm rises vertically by
+    `limits.lift_height` (`retreat`). The approach, hold, lift and retreat are frames of
+    `ReplayResult.recorded` (phase transit), the played ones of both it and `episode`.
     `on_frame(i, commanded, observation)` is called after every playback frame (live view).
     """
     motion = np.asarray(motion, dtype=float)
-    start, approach = plan_motion(robot, motion, limits)
+    start, approach = plan_motion(robot, motion, limits, approach_frames=approach_frames)
     if is_a(robot, ForceReflexRobot):
         cast(ForceReflexRobot, getattr(robot, "wrapped", robot)).set_force_reflex(limits.max_force)
     arm = PacedRobot(robot) if pace and not isinstance(robot, PacedRobot) else robot
@@ -151,14 +170,19 @@ def replay_motion(
     measured_all: list[F64] = []
     stop = None
 
-    def send(target: F64) -> dict[str, Any]:
+    before: list[tuple[F64, dict[str, Any]]] = []  # the approach's frames: (commanded, measured)
+    after: list[tuple[F64, dict[str, Any]]] = []  # the hold and lift, or the retreat
+
+    def send(target: F64, frames: list[tuple[F64, dict[str, Any]]] | None = None) -> dict[str, Any]:
         arm.send_action(xyz_action(target))
         obs = arm.get_observation()
         measured_all.append(xyz(obs))
+        if frames is not None:
+            frames.append((target, obs))
         return obs
 
     for j, target in enumerate(approach):
-        stop = monitor.check(send(target), j, "approach")
+        stop = monitor.check(send(target, before), j, "approach")
         if stop is not None:
             break
     force: list[list[float]] = []
@@ -180,10 +204,15 @@ def replay_motion(
             # Ctrl-C in contact: release the sponge (hold, lift clear, as a force stop does), then stop
             hold_and_lift(arm, limits)
             raise
-    if stop is not None:
-        measured_all.extend(hold_and_lift(arm, limits))
-    elif retreat:
-        measured_all.extend(hold_and_lift(arm, dataclasses.replace(limits, hold_frames=0)))
+    if stop is not None or retreat:
+        # after a force stop: hold, lift clear; after a complete playback: the retreat, a rise only
+        lift_limits = limits if stop is not None else dataclasses.replace(limits, hold_frames=0)
+        for target in hold_and_lift_targets(xyz(arm.get_observation()), lift_limits):
+            send(target, after)
+    played = Episode(np.array(force), np.array(state), np.array(action), np.full(len(force), _WIPE)) if force else None
+    # the approach has at least one frame (approach_path's min_frames)
+    parts = (frames_episode(before, TRANSIT), played, frames_episode(after, TRANSIT) if after else None)
+    recorded = Episode.concat([part for part in parts if part is not None])
     n = len(force)
     if n == 0:  # stopped during the approach: one frame so the result still holds an Episode
         obs = arm.get_observation()
@@ -192,6 +221,7 @@ def replay_motion(
     jitter = arm.pacer.report() if isinstance(arm, PacedRobot) else None
     return ReplayResult(
         episode=episode,
+        recorded=recorded,
         planned_frames=len(motion),
         approach=approach,
         start=start,
@@ -270,11 +300,12 @@ def policy_motion(policy_dir: str | Path, forces: npt.ArrayLike) -> F64:
 
 
 def _explore(arm: ArmRobot, sponge: Sponge | None) -> Episode:
+    """The exploration and its lift (phase transit), recorded."""
     from hapticlog.record.exploration import explore
 
     if sponge is not None and is_simulated(arm):
         cast(SimulatedRobot, arm).set_sponge(sponge)  # is_simulated looks through a PacedRobot
-    return explore(arm)
+    return explore(arm, record_lift=True)
 
 
 def replay_dataset(
@@ -290,21 +321,22 @@ def replay_dataset(
 
     The motion (from the file) and the limits are checked before anything moves. On the simulator
     the dataset's sponge is set and the standard exploration run first, so the arm starts the wipe from the same contact state (lifted above the explored spot) as the demo;
-    the recorded episode is then exploration + playback, like the demonstration. On a real arm the
+    the recorded episode is then exploration, lift and `ReplayResult.recorded` (approach, playback,
+    retreat), whose protocol frames are a demonstration's. On a real arm the
     mounted sponge is the user's business and only the wipe is played (no exploration)."""
     limits = limits or default_limits(robot)
     motion, sponge, _ = dataset_motion(dataset_dir, episode)
     check_motion(robot, motion, limits)  # the file's motion is refused before the exploration moves the arm
-    exploration = _explore(PacedRobot(robot) if pace else robot, sponge) if is_simulated(robot) else None
+    explored = _explore(PacedRobot(robot) if pace else robot, sponge) if is_simulated(robot) else None
     # replay_motion paces the playback with a pacer of its own: its jitter report is the playback's
-    result = replay_motion(robot, motion, limits, pace, on_frame=on_frame)
-    parts = [exploration, result.episode] if exploration is not None else [result.episode]
+    result = replay_motion(robot, motion, limits, pace, on_frame=on_frame, approach_frames=APPROACH_FRAMES)
+    parts = [explored, result.recorded] if explored is not None else [result.recorded]
     return ReplayRun(
         result,
         Episode.concat(parts),
         sponge,
         motion,
-        exploration,
+        explored.slice(0, EXPLORATION_FRAMES) if explored is not None else None,
         {"dataset": str(Path(dataset_dir).resolve()), "episode": int(episode)},
     )
 
@@ -320,16 +352,18 @@ def replay_policy(
 ) -> ReplayRun:
     """Explore (sim: on `sponge`), generate the wipe motion from the exploration wrench, play it.
     The limits are checked before the exploration, the generated motion before it is played.
-    The recorded episode is the 400 exploration frames + the played frames, like a demonstration."""
+    The recorded episode is the 400 exploration frames, the lift, then `ReplayResult.recorded` (the
+    approach, the played frames, the retreat): its protocol frames are a demonstration's."""
     limits = limits or default_limits(robot)
     check_limits(robot, limits)  # the motion depends on the exploration; the limits do not
-    exploration = _explore(PacedRobot(robot) if pace else robot, sponge)
+    explored = _explore(PacedRobot(robot) if pace else robot, sponge)
+    exploration = explored.slice(0, EXPLORATION_FRAMES)
     motion = policy_motion(policy_dir, exploration.force)
     # a fresh pacer for the playback, so the inference time is not counted as a late period
-    result = replay_motion(robot, motion, limits, pace, on_frame=on_frame)
+    result = replay_motion(robot, motion, limits, pace, on_frame=on_frame, approach_frames=APPROACH_FRAMES)
     return ReplayRun(
         result,
-        Episode.concat([exploration, result.episode]),
+        Episode.concat([explored, result.recorded]),
         sponge,
         motion,
         exploration,

@@ -47,6 +47,7 @@ __all__ = [
     "check_trajectory",
     "hard_limits_of",
     "hold_and_lift",
+    "hold_and_lift_targets",
 ]
 
 if TYPE_CHECKING:
@@ -174,26 +175,25 @@ class ForceMonitor:
         return None
 
 
+def hold_and_lift_targets(here: npt.ArrayLike, limits: SafetyLimits) -> F64:
+    """What `hold_and_lift` commands from the measured position `here` (clipped to the box):
+    `hold_frames` frames there, the minimum-jerk rise by `lift_height` (clipped to the box top),
+    then 10 frames at the top for the servo to catch up. (N, 3)."""
+    here = np.clip(np.asarray(here, dtype=float).reshape(3), limits.box_min, limits.box_max)
+    top = here.copy()
+    top[2] = min(here[2] + limits.lift_height, limits.box_max[2])
+    parts = [np.repeat(here[None], limits.hold_frames, axis=0), approach_path(here, top, limits)]
+    targets: F64 = np.concatenate([*parts, np.repeat(top[None], 10, axis=0)])
+    return targets
+
+
 def hold_and_lift(robot: ArmRobot, limits: SafetyLimits) -> F64:
     """After a force stop: command the measured position for `hold_frames` (the arm stops pushing
     further), then rise vertically (minimum jerk, within the speed/acceleration limits) by
-    `lift_height`, clipped to the box top. Returns the measured positions of those frames (N, 3)."""
-    obs = robot.get_observation()
-    here = xyz(obs)
-    here = np.clip(here, limits.box_min, limits.box_max)
+    `lift_height`, clipped to the box top (`hold_and_lift_targets`). Returns the measured
+    positions of those frames (N, 3)."""
     measured: list[F64] = []
-
-    def go(target: F64) -> None:
+    for target in hold_and_lift_targets(xyz(robot.get_observation()), limits):
         robot.send_action(xyz_action(target))
-        o = robot.get_observation()
-        measured.append(xyz(o))
-
-    for _ in range(limits.hold_frames):
-        go(here)
-    top = here.copy()
-    top[2] = min(here[2] + limits.lift_height, limits.box_max[2])
-    for target in approach_path(here, top, limits):
-        go(target)
-    for _ in range(10):  # let the servo catch up at the top
-        go(top)
+        measured.append(xyz(robot.get_observation()))
     return np.asarray(measured, dtype=float).reshape(-1, 3)

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from hapticlog.episode import Episode
+from hapticlog.episode import APPROACH_FRAMES, Episode
 from hapticlog.errors import HapticlogError
 from hapticlog.limits import ABOVE_TABLE, BELOW_TABLE, SafetyLimits
 from hapticlog.replay import player as rp
@@ -180,7 +180,7 @@ class ReplaySession:
             what = f"policy {request.policy} (from the reference demo's exploration)"
         home = getattr(self.arm, "start_on_execute", None)  # an arm that goes home before it plays
         here = np.array([self.arm.get_observation()[k] for k in "xyz"]) if home is not None else None
-        start, approach = rp.plan_motion(self.arm, motion, self.limits, start=home)
+        start, approach = rp.plan_motion(self.arm, motion, self.limits, start=home, approach_frames=APPROACH_FRAMES)
         plan = np.concatenate([start[None], approach, motion])
         return DryRunPlan(
             what=what,

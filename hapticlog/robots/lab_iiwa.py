@@ -29,7 +29,7 @@ from hapticlog.robots.lab.bench import BenchTrial
 from hapticlog.robots.lab.material import LabSponge
 from hapticlog.robots.lab.scene import LabScene
 from hapticlog.robots.lab.sensor import sensor_spec
-from hapticlog.robots.pybullet_iiwa import PyBulletIiwa, apply_sponge_option
+from hapticlog.robots.pybullet_iiwa import MAX_RELATIVE_TARGET, PyBulletIiwa, apply_sponge_option
 from hapticlog.robots.sim.arm import DEFAULT_SPONGE as _DEFAULT
 from hapticlog.robots.sim.scene import DEFAULT_TABLE_HEIGHT
 from hapticlog.workspace import check_table_height
@@ -49,6 +49,7 @@ class LabIiwaConfig(RobotConfig):  # type: ignore[misc]  # LeRobot is untyped
     spinning_friction: float = _DEFAULT.spinning_friction
     sponge: str | None = None  # as pybullet_iiwa's: a grid name or k=..:mu=..[:spin=..]
     start: str = "home"  # as pybullet_iiwa's: home, or contact (the exploration start)
+    max_relative_target: float | None = MAX_RELATIVE_TARGET  # as pybullet_iiwa's: m per action, longer clipped
 
     def __post_init__(self) -> None:
         super().__post_init__()

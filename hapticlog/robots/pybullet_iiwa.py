@@ -6,11 +6,21 @@ which sets stiffness and frictions) reported with every observation (`stiffness`
 `lateral_friction`, `spinning_friction`: labels stored with the recording, never policy inputs),
 and `--robot.start=contact`: connect() leaves the arm where hapticlog's exploration starts (reset,
 tare, first contact), so a recording's frame 0 is the press's first frame.
+
+`--robot.max_relative_target` (m per 10 ms action, default 2.5 mm: hapticlog's replay speed limit,
+0.25 m/s, for one frame, as franka_fr3's) is the arm's declared step limit, the field LeRobot's own
+arms have under that name: a target farther than that from the previous one (after a connect or
+reset, from the home position the arm holds) is clipped to it, with a warning, and the clipped
+action is returned. hapticlog's recorders keep every step of a recording within it (the lift and
+approaches are recorded frames, hapticlog.episode), so `lerobot-replay` of one is never clipped.
+`null` (None) sets no limit: the registered study's arm, which ran before the limit existed.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import logging
+import math
 import weakref
 from typing import Any, Protocol
 
@@ -21,10 +31,15 @@ from lerobot.robots.robot import Robot
 
 from hapticlog.errors import HapticlogError
 from hapticlog.robots.contact import start_exploration
+from hapticlog.robots.protocol import action_xyz
 from hapticlog.robots.sim.arm import SimArm, SimArmConfig
 from hapticlog.sponges import SPONGE_NAMES, Sponge, parse_one_sponge
 
 STARTS = ("home", "contact")
+# m per 10 ms action: hapticlog's replay speed limit (hapticlog.limits.SafetyLimits.max_speed, 0.25 m/s)
+# for one frame, as franka_fr3's; at most the iiwa's hard speed limit for one frame (2.0 m/s: 20 mm)
+MAX_RELATIVE_TARGET = 0.0025
+MAX_RELATIVE_TARGET_CEILING = 0.02
 
 _CONNECTED: weakref.WeakSet[PyBulletIiwa] = weakref.WeakSet()
 
@@ -34,6 +49,7 @@ class SpongeOption(Protocol):
 
     sponge: str | None
     start: str
+    max_relative_target: float | None
     stiffness: float
     lateral_friction: float
     spinning_friction: float
@@ -44,6 +60,15 @@ def apply_sponge_option(config: SpongeOption) -> None:
     must be one of STARTS. Shared by the robot configs that LeRobot's command line fills in."""
     if config.start not in STARTS:
         raise HapticlogError(f"--robot.start={config.start!r}: use one of {', '.join(STARTS)}")
+    step = config.max_relative_target
+    if step is not None:
+        if isinstance(step, bool) or not isinstance(step, (int, float)) or not math.isfinite(step):
+            raise HapticlogError(f"--robot.max_relative_target={step!r}: expected a number of metres per step")
+        if not 0 < step <= MAX_RELATIVE_TARGET_CEILING:
+            raise HapticlogError(
+                f"--robot.max_relative_target={step:g}: expected a step in (0, {MAX_RELATIVE_TARGET_CEILING:g}] m "
+                "(the iiwa's hard speed limit, 2.0 m/s, for one 10 ms action), or null for none"
+            )
     if config.sponge is not None:
         s = parse_one_sponge(config.sponge, "--robot.sponge")
         config.stiffness, config.lateral_friction, config.spinning_friction = (
@@ -70,6 +95,7 @@ def connected_arm() -> PyBulletIiwa:
 class PyBulletIiwaConfig(RobotConfig, SimArmConfig):  # type: ignore[misc]  # LeRobot is untyped
     sponge: str | None = None  # a grid name (k1-f1 .. k4-f3) or k=..:mu=..[:spin=..]
     start: str = "home"  # where connect() leaves the arm: home, or contact (the exploration start)
+    max_relative_target: float | None = MAX_RELATIVE_TARGET  # m per action: a longer step is clipped to it
 
     def __post_init__(self) -> None:  # RobotConfig's does not chain to SimArmConfig's: call both
         RobotConfig.__post_init__(self)
@@ -88,6 +114,7 @@ class PyBulletIiwa(SimArm, Robot):  # type: ignore[misc]  # LeRobot is untyped
         self.sponge = Sponge(config.stiffness, config.lateral_friction, config.spinning_friction, name=config.sponge)
         # (target, z_contact) after connect with start=contact
         self.contact_start: tuple[npt.NDArray[np.float64], float] | None = None
+        self._last_target: npt.NDArray[np.float64] | None = None  # the last target sent (None: after connect or reset)
 
     @property
     def observation_features(self) -> dict[str, type]:
@@ -108,8 +135,40 @@ class PyBulletIiwa(SimArm, Robot):  # type: ignore[misc]  # LeRobot is untyped
         super().set_sponge(sponge)
         self.sponge = sponge
 
+    def send_action(self, action: dict[str, float]) -> dict[str, float]:
+        """SimArm's, with a step longer than `max_relative_target` clipped to it (module docstring)."""
+        limit = getattr(self.config, "max_relative_target", MAX_RELATIVE_TARGET)
+        if self.kinaesthetic or limit is None:
+            return SimArm.send_action(self, action)  # (a compliant arm refuses it: SimArm says so)
+        target = action_xyz(action)
+        # after a connect or reset the arm holds its home position: the first step is measured from there
+        previous = self.home_position if self._last_target is None else self._last_target
+        step = target - previous
+        length = float(np.linalg.norm(step))
+        if length > limit:
+            logging.warning(
+                "%s: a step of %.1f mm is longer than max_relative_target (%.1f mm); clipped",
+                self.name,
+                length * 1000,
+                limit * 1000,
+            )
+            target = previous + step * (limit / length)
+        sent = SimArm.send_action(self, dict(zip(("x", "y", "z"), target.tolist(), strict=True)))
+        self._last_target = target
+        return sent
+
+    def reset_to_home(self) -> None:
+        super().reset_to_home()
+        self._last_target = None
+
+    def stop_kinaesthetic(self) -> None:
+        super().stop_kinaesthetic()  # the arm holds where the hand left it: the next step is from there
+        if self.last_kinaesthetic_target is not None:
+            self._last_target = self.last_kinaesthetic_target.copy()
+
     def connect(self, calibrate: bool = True) -> None:
         SimArm.connect(self, calibrate)
+        self._last_target = None
         self._connected()
 
     def _connected(self) -> None:

@@ -37,6 +37,12 @@ PAPER_FORCE_RMSE = {
 # Simulation processes: 2, or fewer on a machine with fewer CPUs (more than the CPUs are refused).
 DEFAULT_WORKERS = min(2, os.cpu_count() or 1)
 
+# The arm as both studies ran it, before recordings kept their lift (issue 25): the lift after each
+# exploration in 10 frames (steps up to 7.5 mm), and no step limit on the arm (lab_iiwa's
+# max_relative_target None). Kept so that main re-runs the registered results bit for bit.
+STUDY_LIFT_FRAMES = 10
+STUDY_MAX_RELATIVE_TARGET = None
+
 STUDY_LIMITS = {"max_force": 400.0, "max_normal_force": 400.0, "below": 0.08, "max_acceleration": 12.0}
 
 

@@ -96,7 +96,11 @@ def _ensure_demos(root: Path, seed: int) -> HapticDataset:
     from hapticlog.record.demos import record_demos
 
     if not (root / HAPTICLOG_META).exists():
-        record_demos(root, list(GRID.values()), seed)
+        from hapticlog.robots.pybullet_iiwa import PyBulletIiwa, PyBulletIiwaConfig
+        from hapticlog.study.config import STUDY_LIFT_FRAMES, STUDY_MAX_RELATIVE_TARGET
+
+        robot = PyBulletIiwa(PyBulletIiwaConfig(max_relative_target=STUDY_MAX_RELATIVE_TARGET))  # as it ran
+        record_demos(root, list(GRID.values()), seed, robot=robot, lift_frames=STUDY_LIFT_FRAMES)
     ds = HapticDataset.open(root, "demo")
     missing = [n for n in GRID if not ds.episodes_of_sponge(n)]
     if missing:

@@ -38,6 +38,7 @@ def _playback(task: PlaybackTask) -> Playback:
     from hapticlog.record.exploration import explore
     from hapticlog.replay.player import default_limits, replay_motion
     from hapticlog.replay.safety import SafetyError
+    from hapticlog.study.config import STUDY_LIFT_FRAMES
 
     robot = _robot
     if robot is None:
@@ -45,7 +46,7 @@ def _playback(task: PlaybackTask) -> Playback:
     key, sponge_json, motion = task
     sponge = Sponge.from_json(sponge_json)
     robot.set_sponge(sponge)
-    explore(robot)
+    explore(robot, lift_frames=STUDY_LIFT_FRAMES)
     limits = default_limits(robot, **STUDY_LIMITS)
     try:
         result = replay_motion(robot, motion, limits)

@@ -36,7 +36,7 @@ import numpy.typing as npt
 from hapticlog.episode import EXPLORATION_FRAMES
 from hapticlog.errors import HapticlogError
 from hapticlog.sponges import GRID, random_sponge
-from hapticlog.study.config import STUDY_LIMITS, split_sponges
+from hapticlog.study.config import STUDY_LIFT_FRAMES, STUDY_LIMITS, STUDY_MAX_RELATIVE_TARGET, split_sponges
 from hapticlog.study.registered.cells import JOINT_MODELS, POOL_SEED, Cell
 from hapticlog.study.registered.models import GRID_NAMES, LabData, build_encoders, generate_all
 from hapticlog.study.registered.records import CaseRecord, Endpoints, ReplicateRecord
@@ -73,7 +73,13 @@ def replicate_seeds(cell: Cell, r: int) -> dict[str, int]:
 def lab_robot(cell: Cell, seed: int) -> LabIiwa:
     from hapticlog.robots.lab_iiwa import LabIiwa, LabIiwaConfig
 
-    robot = LabIiwa(LabIiwaConfig(seed=seed, sensor=cell.sensor, contact_variability=cell.contact_variability))
+    config = LabIiwaConfig(
+        seed=seed,
+        sensor=cell.sensor,
+        contact_variability=cell.contact_variability,
+        max_relative_target=STUDY_MAX_RELATIVE_TARGET,  # the arm as registered
+    )
+    robot = LabIiwa(config)
     robot.connect()
     return robot
 
@@ -96,7 +102,7 @@ def lab_data(cell: Cell, robot: LabIiwa, seeds: dict[str, int]) -> LabData:
     for i, name in enumerate(GRID_NAMES):
         robot.set_sponge(GRID[name])
         robot.set_trial(0)
-        grid_force.append(explore(robot).force)
+        grid_force.append(explore(robot, lift_frames=STUDY_LIFT_FRAMES).force)
         demo = demonstrate(robot, _demonstrator(cell, seeds["demonstrator"] + i))
         demo_state.append(demo.state)
         demo_force.append(demo.force)
@@ -105,7 +111,7 @@ def lab_data(cell: Cell, robot: LabIiwa, seeds: dict[str, int]) -> LabData:
         sponge = random_sponge(seeds["probe"], j)
         robot.set_sponge(sponge)
         robot.set_trial(0)
-        probe_force.append(explore(robot).force)
+        probe_force.append(explore(robot, lift_frames=STUDY_LIFT_FRAMES).force)
         probe_labels.append([math.log(sponge.stiffness), math.log(sponge.lateral_friction)])
     grid_labels = [[math.log(GRID[n].stiffness), math.log(GRID[n].lateral_friction)] for n in GRID_NAMES]
     return {
@@ -142,7 +148,7 @@ def play(robot: LabIiwa, sponge_name: str, motion: F64) -> Played:
         check_motion(robot, motion, limits)
         robot.set_sponge(GRID[sponge_name])
         robot.set_trial(0)
-        explore(robot)
+        explore(robot, lift_frames=STUDY_LIFT_FRAMES)
         result = replay_motion(robot, motion, limits)
     except SafetyError as err:
         return {"completed": False, "failure": f"refused: {err}"}

@@ -17,7 +17,7 @@ line naming the flags to change, what a hapticlog operator cannot record. Only r
   exploration, which starts in contact; otherwise the first action is refused, after the folder
   is made.
 * `--dataset.fps=100`: the protocol's frames are 10 ms (hapticlog.episode.FPS); hapticlog refuses
-  a dataset of any other rate, and at 30 Hz the 2401 frames would need 80 s.
+  a dataset of any other rate, and at 30 Hz the 2441 frames would need 81 s.
 * `--dataset.num_episodes=1`: lerobot-record (0.6.1) calls the same teleoperator for every episode
   with no per-episode hook (lerobot/scripts/lerobot_record.py, record(): `teleop.connect()` once,
   then `record_loop` per episode), and the robot keeps the one `--robot.sponge` and is not brought
@@ -67,7 +67,15 @@ from typing import TYPE_CHECKING, Any
 
 from hapticlog.dataset.labels import KIND_INFO_KEY, SPONGE_KEY
 from hapticlog.dataset.lerobot_recorded import ROBOT_TYPES
-from hapticlog.episode import DEMO_FRAMES, EXPLORATION_FRAMES, FPS, POSITION_NAMES
+from hapticlog.episode import (
+    APPROACH_FRAMES,
+    DEMO_FRAMES,
+    EXPLORATION_FRAMES,
+    FPS,
+    LIFT_FRAMES,
+    POSITION_NAMES,
+    RETREAT_FRAMES,
+)
 from hapticlog.errors import HapticlogError
 
 from .episode_end import record_modules
@@ -83,18 +91,23 @@ _KIND: list[str] = []  # the kind of this lerobot-record run, once its configura
 _RUN: list[tuple[RecordConfig, bool]] = []  # (RecordConfig, whether its dataset folder existed when checked)
 
 # The record loop does more per frame than the measurement (LeRobot's processors and add_frame, the
-# operator's own computing, the lift between frames 399 and 400) and the load can change while it
+# operator's own computing, the policy's inference at frame 400) and the load can change while it
 # runs: measured here under load, lerobot-record reached 78 Hz where measure_loop_rate said 88 Hz.
 LOOP_MARGIN = 1.2
-POLICY_ALLOWANCE_S = 5.0  # hapticlog_policy loads, checks and approaches between frames 399 and 400
+POLICY_ALLOWANCE_S = 5.0  # hapticlog_policy loads, generates and checks its motion at frame 400
 MEASURE_S = 1.0
 
 
 def episode_frames(teleop: TeleoperatorConfig) -> int:
-    """lerobot-record frames of one operator episode: through frame 2400 (episode_end), from frame 0,
-    or from the wipe for a demonstrator with `--teleop.explore=false`."""
-    first = 0 if getattr(teleop, "explore", True) else EXPLORATION_FRAMES
-    return DEMO_FRAMES + 1 - first
+    """lerobot-record frames of one operator episode (episode_end), every commanded position a frame:
+    the protocol's 2400, the one more LeRobot's alignment needs, and the transits (hapticlog.episode):
+    the demonstrator's lift (2441), the policy's lift, approach and retreat (2741); from the wipe for
+    a demonstrator with `--teleop.explore=false` (2001: no exploration, no lift)."""
+    if teleop.type == "hapticlog_policy":
+        return DEMO_FRAMES + 1 + LIFT_FRAMES + APPROACH_FRAMES + RETREAT_FRAMES
+    if not getattr(teleop, "explore", True):
+        return DEMO_FRAMES + 1 - EXPLORATION_FRAMES
+    return DEMO_FRAMES + 1 + LIFT_FRAMES
 
 
 def dataset_root(cfg: RecordConfig) -> Path | None:

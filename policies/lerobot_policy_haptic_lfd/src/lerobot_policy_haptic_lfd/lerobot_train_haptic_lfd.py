@@ -50,6 +50,9 @@ class HapticPolicyLike(Protocol):
 # observation.sponge in recordings made before);
 # recordings made before that carry _OLD_RECORDED_KIND_KEY (hapticlog.dataset.lerobot_recorded)
 _SPONGE_KEYS = ("label.sponge", "observation.sponge")
+# the lift a demonstration records between its exploration and its wipe (hapticlog.episode.LIFT_FRAMES,
+# phase `transit`: frames 400..439, so the wipe is 440..2439); recordings made before have none
+_LIFT_FRAMES = 40
 _KIND_KEY = "hapticlog_kind"
 _OLD_RECORDED_KIND_KEY = "hapticlog_lerobot_record_kind"
 
@@ -83,9 +86,10 @@ class EpisodeWindows:
     """Every frame's wrench and action of a LeRobot dataset, read once, and the batch-to-windows map
     lerobot-train's pre-processor applies first (make_haptic_lfd_pre_post_processors): a batch of
     single frames (what LeRobot's loader returns without delta indices) gets, per sample, the
-    observations of frames i..i+399 and the actions of frames i+400..i+2399, i the sample's
-    absolute frame `index`: what the loader returns for observation_delta_indices 0..399 and
-    action_delta_indices 400..2399 from a start frame at least 2400 frames before its episode's end
+    observations of frames i..i+399 and the actions of frames i+400+T..i+2399+T, i the sample's
+    absolute frame `index` and T the transit frames (the recorded lift) between exploration and
+    wipe: what the loader returns for observation_delta_indices 0..399 and action_delta_indices
+    400+T..2399+T from a start frame at least 2400+T frames before its episode's end
     (tests/test_lerobot_cli.py compares the two)."""
 
     def __init__(
@@ -97,6 +101,7 @@ class EpisodeWindows:
     ) -> None:
         self.force, self.action, self.episode = force, action, episode  # indexed by absolute frame index
         self.exploration_frames, self.motion_frames = config.exploration_frames, config.motion_frames
+        self.transit_frames = int(getattr(config, "transit_frames", 0))  # set by prepare_for_lerobot_train
 
     @classmethod
     def read(cls, ds_meta: LeRobotDatasetMetadata, config: HapticLfdConfig) -> EpisodeWindows:
@@ -123,16 +128,16 @@ class EpisodeWindows:
         if index is None or not isinstance(force, torch.Tensor) or force.ndim != 2:
             return batch
         start = np.asarray(index, dtype=np.int64).reshape(-1)
-        e, m = self.exploration_frames, self.motion_frames
-        last = start + e + m - 1
+        e, m, t = self.exploration_frames, self.motion_frames, self.transit_frames
+        last = start + e + t + m - 1
         bad = (start < 0) | (last >= len(self.episode))
         bad[~bad] = self.episode[start[~bad]] != self.episode[last[~bad]]
         if bad.any():  # never from LeRobot's sampler with drop_n_last_frames: a wrong index column
             b = int(np.flatnonzero(bad)[0])
-            raise HapticLfdError(f"frame {int(start[b])}: the {e + m} frames from it do not lie in one episode")
+            raise HapticLfdError(f"frame {int(start[b])}: the {e + t + m} frames from it do not lie in one episode")
         out = dict(batch)
         out[FORCE_KEY] = torch.from_numpy(self.force[start[:, None] + np.arange(e)])
-        out[ACTION_KEY] = torch.from_numpy(self.action[start[:, None] + np.arange(e, e + m)])
+        out[ACTION_KEY] = torch.from_numpy(self.action[start[:, None] + np.arange(e + t, e + t + m)])
         return out
 
 
@@ -156,18 +161,24 @@ def prepare_for_lerobot_train(policy: HapticPolicyLike, ds_meta: LeRobotDatasetM
             "demonstrations: train on demonstrations (--teleop.type=hapticlog_demonstrator, hapticlog record demo)"
         )
     lengths = list(ds_meta.episodes["length"])
-    if old_mark == "demo" or (kind in (None, "demo") and lengths and all(n == need + 1 for n in lengths)):
-        # hapticlog_demonstrator in lerobot-record records one frame more (its last observation is the one
-        # after the wipe's last action); the sampler still starts only at each episode's first frame
-        need += 1
-        c.extra_last_frames = 1
+    # hapticlog_demonstrator in lerobot-record records one frame more (its last observation is the one
+    # after the wipe's last action); demonstrations since issue 25 record the lift between exploration
+    # and wipe (_LIFT_FRAMES). The sampler still starts only at each episode's first frame.
+    layouts = {need: (0, 0), need + 1: (0, 1), need + _LIFT_FRAMES: (_LIFT_FRAMES, 0)}
+    layouts[need + _LIFT_FRAMES + 1] = (_LIFT_FRAMES, 1)
+    if old_mark == "demo":
+        layouts = {need + 1: (0, 1)}
+    first = lengths[0] if lengths else need
+    transit, extra = layouts.get(first, (0, 0)) if kind in (None, "demo") else (0, 0)
+    need += transit + extra
+    c.transit_frames, c.extra_last_frames = transit, transit + extra
     bad = [i for i, n in enumerate(lengths) if n != need]
     if bad:
         raise HapticLfdError(
             f"episode {bad[0]} of the dataset has {lengths[bad[0]]} frames; lerobot-train can draw each sample "
             f"from an episode's first frame only when every episode has exactly {need} (drop_n_last_frames="
             f"{need - 1}), as `lerobot-record --teleop.type=hapticlog_demonstrator` and `hapticlog record demo` "
-            f"record them: train on it with `hapticlog train lfd`, which reads the first {need} frames of each"
+            f"record them: train on it with `hapticlog train lfd`, which reads each episode's protocol frames"
         )
     encoder = _encoder(type(policy), str(Path(c.pretrained_encoder)))
     for name in _ENCODER_FIELDS:
