@@ -45,10 +45,12 @@ from hapticlog.replay.safety import (
     SafetyError,
     SafetyLimits,
     approach_path,
+    bridged,
     check_trajectory,
     hard_limits_of,
     hold_and_lift,
     hold_and_lift_targets,
+    step_limit_of,
 )
 from hapticlog.robots.factory import is_simulated
 from hapticlog.robots.pacing import JitterReport, PacedRobot
@@ -173,8 +175,11 @@ def replay_motion(
     before: list[tuple[F64, dict[str, Any]]] = []  # the approach's frames: (commanded, measured)
     after: list[tuple[F64, dict[str, Any]]] = []  # the hold and lift, or the retreat
 
+    last = [start]  # the target sent last
+
     def send(target: F64, frames: list[tuple[F64, dict[str, Any]]] | None = None) -> dict[str, Any]:
         arm.send_action(xyz_action(target))
+        last[0] = target
         obs = arm.get_observation()
         measured_all.append(xyz(obs))
         if frames is not None:
@@ -207,7 +212,8 @@ def replay_motion(
     if stop is not None or retreat:
         # after a force stop: hold, lift clear; after a complete playback: the retreat, a rise only
         lift_limits = limits if stop is not None else dataclasses.replace(limits, hold_frames=0)
-        for target in hold_and_lift_targets(xyz(arm.get_observation()), lift_limits):
+        targets = hold_and_lift_targets(xyz(arm.get_observation()), lift_limits)
+        for target in bridged(last[0], targets, step_limit_of(robot)):  # within the arm's step limit
             send(target, after)
     played = Episode(np.array(force), np.array(state), np.array(action), np.full(len(force), _WIPE)) if force else None
     # the approach has at least one frame (approach_path's min_frames)

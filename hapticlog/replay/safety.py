@@ -44,10 +44,12 @@ __all__ = [
     "SafetyError",
     "SafetyLimits",
     "approach_path",
+    "bridged",
     "check_trajectory",
     "hard_limits_of",
     "hold_and_lift",
     "hold_and_lift_targets",
+    "step_limit_of",
 ]
 
 if TYPE_CHECKING:
@@ -185,6 +187,28 @@ def hold_and_lift_targets(here: npt.ArrayLike, limits: SafetyLimits) -> F64:
     parts = [np.repeat(here[None], limits.hold_frames, axis=0), approach_path(here, top, limits)]
     targets: F64 = np.concatenate([*parts, np.repeat(top[None], 10, axis=0)])
     return targets
+
+
+def step_limit_of(robot: object) -> float | None:
+    """The longest step per action the robot declares (LeRobot's `max_relative_target`, m), if any."""
+    limit = getattr(getattr(getattr(robot, "wrapped", robot), "config", None), "max_relative_target", None)
+    return float(limit) if isinstance(limit, int | float) and not isinstance(limit, bool) else None
+
+
+def bridged(last: npt.ArrayLike, targets: F64, max_step: float | None) -> F64:
+    """`targets`, preceded by a straight line from `last` (the target commanded before them) when their
+    first is farther than `max_step` from it, in as many even steps as that takes: a hold at the
+    measured position after a press would otherwise ask the arm for one step of the whole gap
+    between where it was commanded and where the sponge held it, which an arm with a step limit
+    clips (and a recording would then not be the command history)."""
+    last = np.asarray(last, dtype=float).reshape(3)
+    gap = float(np.linalg.norm(targets[0] - last))
+    if max_step is None or gap <= max_step:
+        return targets
+    n = math.ceil(gap / max_step)
+    line = last + (targets[0] - last) * (np.arange(1, n)[:, None] / n)
+    out: F64 = np.concatenate([line, targets])
+    return out
 
 
 def hold_and_lift(robot: ArmRobot, limits: SafetyLimits) -> F64:

@@ -37,6 +37,7 @@ from lerobot.teleoperators.config import TeleoperatorConfig
 
 from hapticlog.episode import APPROACH_FRAMES, EXPLORATION_FRAMES, LIFT_FRAMES, RETREAT_FRAMES, WRENCH_NAMES
 from hapticlog.errors import HapticlogError
+from hapticlog.limits import SafetyLimits
 
 from .demonstrator import ExploringOperator
 
@@ -100,12 +101,18 @@ class HapticlogPolicy(ExploringOperator):
     def _stops(self, phase: str, frame: int) -> bool:
         """Whether the arm is stopped: already, or now by the force monitor on the measurement after
         the previous action (then the hold and lift are queued, one target per frame)."""
-        from hapticlog.replay.safety import hold_and_lift_targets
-
         if not self._stopped and self._monitor.check(self.arm.get_observation(), frame, phase) is not None:
             self._stopped = True
-            self._queue = list(hold_and_lift_targets(self._measured(), self._limits))
+            self._queue_lift(self._limits)
         return self._stopped
+
+    def _queue_lift(self, limits: SafetyLimits) -> None:
+        """Queue hapticlog replay's hold and lift from the measured position, reached from the last
+        action in steps within the arm's limit (hapticlog.replay.safety.bridged)."""
+        from hapticlog.replay.safety import bridged, hold_and_lift_targets, step_limit_of
+
+        targets = hold_and_lift_targets(self._measured(), limits)
+        self._queue = list(bridged(self._target, targets, step_limit_of(self.arm)))
 
     def _queued(self) -> F64:
         """The next queued target; its last one held."""
@@ -134,11 +141,7 @@ class HapticlogPolicy(ExploringOperator):
         return target
 
     def _retreat_target(self, j: int) -> npt.ArrayLike:
-        from hapticlog.replay.safety import hold_and_lift_targets
-
         if j == 0 and not self._stops("playback", len(self._motion) - 1):
             # a complete wipe: the retreat, a rise without the hold (as hapticlog replay's)
-            self._queue = list(
-                hold_and_lift_targets(self._measured(), dataclasses.replace(self._limits, hold_frames=0))
-            )
+            self._queue_lift(dataclasses.replace(self._limits, hold_frames=0))
         return self._queued()
