@@ -335,6 +335,20 @@ def test_lerobot_train_trains_on_a_lerobot_record_recording(step2_inputs, lerobo
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert load_checkpoint(out / "checkpoints/last/pretrained_model")[0].config.stage == "lfd"
+    # LeRobot's merge of both recorders' demonstrations holds two lengths (2441, 2440): refused in one
+    # line naming the merge that writes one
+    mixed = tmp / "mixed"
+    lerobot(
+        "edit-dataset",
+        "--new_repo_id=local/mixed",
+        f"--new_root={mixed}",
+        "--operation.type=merge",
+        "--operation.repo_ids=['local/lr', 'local/hl']",
+        f"--operation.roots=['{lerobot_demo}', '{demos}']",
+        tmp=tmp,
+    )
+    proc = _lerobot_train(tmp, f"--policy.pretrained_encoder={encoder}", f"--dataset.root={mixed}", "--steps=1")
+    assert proc.returncode != 0 and "has 2440 frames" in proc.stderr and "hapticlog dataset merge" in proc.stderr
 
 
 class _LocalHub:

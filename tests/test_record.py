@@ -142,6 +142,8 @@ def test_record_demo_episodes_and_append(tmp_path):
     assert [ds[i]["task"] for i in frames] == ["press", "lateral", "transit", "transit", "wipe", "wipe"]
     demos = HapticDataset.open(root, kind="demo")
     assert list(demos.episode_lengths()) == [2400] * 3  # read back as the protocol's frames
+    info = runner.invoke(app, ["dataset", "info", str(root)])
+    assert f"frames: 7200 (2400..2400 per episode), and {3 * LIFT_FRAMES} transit frames recorded" in info.output
     assert [s.name for s in demos.sponges] == ["k1-f1", "k4-f3", "k1-f2"]
     assert demos.episodes_of_sponge("k1-f2") == [2]
     wipe_fz = demos.episode(0).force[700:, 2].mean(), demos.episode(1).force[700:, 2].mean()

@@ -278,8 +278,8 @@ def test_record_explore_gui_without_a_display_creates_nothing(tmp_path):
 
 def test_a_hold_after_a_press_is_reached_within_the_arms_step_limit():
     """bridged: the hold's first target 7 mm from the last commanded one (the sponge held the arm
-    back) is reached in even steps within a 2.5 mm limit; nothing is added within the limit or for
-    an arm without one (the registered study's)."""
+    back) is reached in even steps within a 2.5 mm limit; nothing is added well within the limit or
+    for an arm without one (the registered study's)."""
     from hapticlog.replay.safety import bridged
 
     last = np.zeros(3)
@@ -287,5 +287,7 @@ def test_a_hold_after_a_press_is_reached_within_the_arms_step_limit():
     out = bridged(last, targets, 0.0025)
     np.testing.assert_array_equal(out[-2:], targets)
     steps = np.linalg.norm(np.diff(np.vstack([last, out]), axis=0), axis=1)
-    assert len(out) == 4 and steps.max() <= 0.0025 and np.allclose(steps[:3], 0.007 / 3)
+    # steps of at most 90 % of the limit (float32 storage must not round one over it): 4 of 1.75 mm
+    assert len(out) == 5 and steps.max() <= 0.9 * 0.0025 and np.allclose(steps[:4], 0.007 / 4)
+    assert len(bridged(last, targets - [0, 0, 0.0046], 0.0025)) == 3  # 2.4 mm: within, but not by 10 %
     assert bridged(last, targets, 0.01) is targets and bridged(last, targets, None) is targets

@@ -124,6 +124,8 @@ def summary(root: Path) -> list[str]:
 
     ds = HapticDataset.open(root)
     lengths = ds.episode_lengths()
+    recorded = ds.recorded_episode_lengths()
+    transit = int(recorded.sum() - lengths.sum())
     size = sum(p.stat().st_size for p in Path(root).rglob("*") if p.is_file())
     counts = Counter(s.name or "custom" for s in ds.sponges)
     label = sponge_key(ds.info["features"])
@@ -131,7 +133,12 @@ def summary(root: Path) -> list[str]:
     missing = [name for name in (HAPTICLOG_META, SPONGES_META) if not (Path(root) / name).exists()]
     lines = [
         f"{root}: {a_dataset(ds.kind)}, robot {ds.info.get('robot_type')}",
-        f"episodes: {ds.num_episodes}; frames: {int(lengths.sum())} ({int(lengths.min())}..{int(lengths.max())} per episode)",
+        f"episodes: {ds.num_episodes}; frames: {int(lengths.sum())} ({int(lengths.min())}..{int(lengths.max())} per episode)"
+        + (
+            f", and {transit} transit frames recorded (lift, approach, retreat; {int(recorded.sum())} in all)"
+            if transit
+            else ""
+        ),
         f"sponges: {len({s.values for s in ds.sponges})} distinct; "
         + ", ".join(f"{name} x{n}" for name, n in sorted(counts.items())),
         f"labels from: {labels}" + (f" ({', '.join(missing)} absent)" if missing else ""),

@@ -189,7 +189,12 @@ class HapticDataset:
         return _episode(self._recorded, self._recorded_bounds, index)
 
     def episode_lengths(self) -> npt.NDArray[np.int64]:
+        """Each episode's protocol frames (no transit)."""
         return np.diff(self._bounds)
+
+    def recorded_episode_lengths(self) -> npt.NDArray[np.int64]:
+        """Each episode's frames as recorded, transit included."""
+        return np.diff(self._recorded_bounds)
 
     def _stacked(self, key: str, start: int, stop: int, indices: list[int] | None) -> npt.NDArray[np.float32]:
         indices = list(range(self.num_episodes)) if indices is None else indices

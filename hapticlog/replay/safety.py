@@ -189,6 +189,9 @@ def hold_and_lift_targets(here: npt.ArrayLike, limits: SafetyLimits) -> F64:
     return targets
 
 
+BRIDGE_FRACTION = 0.9  # of the arm's step limit, per bridging step
+
+
 def step_limit_of(robot: object) -> float | None:
     """The longest step per action the robot declares (LeRobot's `max_relative_target`, m), if any."""
     limit = getattr(getattr(getattr(robot, "wrapped", robot), "config", None), "max_relative_target", None)
@@ -200,12 +203,13 @@ def bridged(last: npt.ArrayLike, targets: F64, max_step: float | None) -> F64:
     first is farther than `max_step` from it, in as many even steps as that takes: a hold at the
     measured position after a press would otherwise ask the arm for one step of the whole gap
     between where it was commanded and where the sponge held it, which an arm with a step limit
-    clips (and a recording would then not be the command history)."""
+    clips (and a recording would then not be the command history). Steps of at most 90 % of
+    `max_step`: a dataset stores the actions as float32, whose rounding must not take a step over."""
     last = np.asarray(last, dtype=float).reshape(3)
     gap = float(np.linalg.norm(targets[0] - last))
-    if max_step is None or gap <= max_step:
+    if max_step is None or gap <= BRIDGE_FRACTION * max_step:
         return targets
-    n = math.ceil(gap / max_step)
+    n = math.ceil(gap / (BRIDGE_FRACTION * max_step))
     line = last + (targets[0] - last) * (np.arange(1, n)[:, None] / n)
     out: F64 = np.concatenate([line, targets])
     return out

@@ -147,7 +147,7 @@ class PyBulletIiwa(SimArm, Robot):  # type: ignore[misc]  # LeRobot is untyped
         length = float(np.linalg.norm(step))
         if length > limit:
             logging.warning(
-                "%s: a step of %.1f mm is longer than max_relative_target (%.1f mm); clipped",
+                "%s: a step of %.3f mm is longer than max_relative_target (%.3f mm); clipped",
                 self.name,
                 length * 1000,
                 limit * 1000,

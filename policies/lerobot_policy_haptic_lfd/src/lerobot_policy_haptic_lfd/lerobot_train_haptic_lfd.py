@@ -176,9 +176,11 @@ def prepare_for_lerobot_train(policy: HapticPolicyLike, ds_meta: LeRobotDatasetM
     if bad:
         raise HapticLfdError(
             f"episode {bad[0]} of the dataset has {lengths[bad[0]]} frames; lerobot-train can draw each sample "
-            f"from an episode's first frame only when every episode has exactly {need} (drop_n_last_frames="
-            f"{need - 1}), as `lerobot-record --teleop.type=hapticlog_demonstrator` and `hapticlog record demo` "
-            f"record them: train on it with `hapticlog train lfd`, which reads each episode's protocol frames"
+            f"from an episode's first frame only when every episode has exactly {need} frames (drop_n_last_frames="
+            f"{need - 1}), as episode 0 has; one recorder makes one length (`lerobot-record "
+            "--teleop.type=hapticlog_demonstrator` 2441, `hapticlog record demo` 2440): merge the source datasets "
+            "with `hapticlog dataset merge`, whose output has hapticlog's 2440, or train with `hapticlog train lfd`, "
+            "which reads each episode's protocol frames"
         )
     encoder = _encoder(type(policy), str(Path(c.pretrained_encoder)))
     for name in _ENCODER_FIELDS:
