@@ -599,11 +599,12 @@ def test_lerobot_replay_sends_every_recording_within_the_arms_step_limit(request
 
 
 @pytest.mark.slow
-def test_the_policy_operators_force_stop_is_recorded_frames_within_the_step_limit(trained_policy, monkeypatch):
+def test_the_policy_operators_force_stop_is_recorded_frames_within_the_step_limit(trained_policy, monkeypatch, caplog):
     """The policy operator as lerobot-record's loop drives it (observation, get_action, send_action),
     in this process, with a normal-force limit the wipe exceeds: the stop's hold and lift are played
     one target per frame (never by the operator itself), every step within the arm's limit (no
-    clipping), and the arm ends lifted clear, holding still, after the episode's 2741 frames."""
+    clipping), the stop is logged in one line, and the arm ends lifted clear, holding still, after
+    the episode's 2741 frames."""
     import dataclasses
 
     from lerobot_teleoperator_hapticlog.policy_operator import HapticlogPolicy, HapticlogPolicyConfig
@@ -630,6 +631,8 @@ def test_the_policy_operators_force_stop_is_recorded_frames_within_the_step_limi
     finally:
         arm.disconnect()
     assert teleop._stopped, "the 3 N limit stopped the wipe"
+    said = [r.getMessage() for r in caplog.records if "force stop at playback frame" in r.getMessage()]
+    assert len(said) == 1 and "reads as wipe frames" in said[0]  # one line: lerobot-record exits 0
     commanded = np.array([[a[k] for k in "xyz"] for a in sent])
     steps = np.linalg.norm(np.diff(commanded, axis=0), axis=1)
     assert steps.max() <= arm.config.max_relative_target

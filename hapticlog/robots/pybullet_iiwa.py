@@ -41,6 +41,7 @@ STARTS = ("home", "contact")
 MAX_RELATIVE_TARGET = 0.0025
 MAX_RELATIVE_TARGET_CEILING = 0.02
 
+_log = logging.getLogger(__name__)
 _CONNECTED: weakref.WeakSet[PyBulletIiwa] = weakref.WeakSet()
 
 
@@ -146,7 +147,7 @@ class PyBulletIiwa(SimArm, Robot):  # type: ignore[misc]  # LeRobot is untyped
         step = target - previous
         length = float(np.linalg.norm(step))
         if length > limit:
-            logging.warning(
+            _log.warning(
                 "%s: a step of %.3f mm is longer than max_relative_target (%.3f mm); clipped",
                 self.name,
                 length * 1000,

@@ -30,6 +30,7 @@ Why not lerobot-rollout: in 0.6.1 it hands the policy only a robot's `.pos`/`.ve
 from __future__ import annotations
 
 import dataclasses
+import logging
 
 import numpy as np
 import numpy.typing as npt
@@ -42,6 +43,7 @@ from hapticlog.limits import SafetyLimits
 from .demonstrator import ExploringOperator
 
 F64 = npt.NDArray[np.float64]
+_log = logging.getLogger(__name__)
 
 
 @TeleoperatorConfig.register_subclass("hapticlog_policy")
@@ -101,9 +103,18 @@ class HapticlogPolicy(ExploringOperator):
     def _stops(self, phase: str, frame: int) -> bool:
         """Whether the arm is stopped: already, or now by the force monitor on the measurement after
         the previous action (then the hold and lift are queued, one target per frame)."""
-        if not self._stopped and self._monitor.check(self.arm.get_observation(), frame, phase) is not None:
+        stop = None if self._stopped else self._monitor.check(self.arm.get_observation(), frame, phase)
+        if stop is not None:
             self._stopped = True
             self._queue_lift(self._limits)
+            # lerobot-record has no way to report it (it exits 0), and the recording's phases come from
+            # its frame numbers, so the frames after the stop read as wipe frames: say so, once
+            _log.warning(
+                "%s: %s; the rest of the episode holds and lifts the arm, and reads as wipe frames "
+                "(hapticlog replay --policy records where a stop was)",
+                self.name,
+                stop,
+            )
         return self._stopped
 
     def _queue_lift(self, limits: SafetyLimits) -> None:
