@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, cast
 from hapticlog.dataset.files import a_dataset
 from hapticlog.dataset.reader import read_hapticlog_meta
 from hapticlog.dataset.writer import HapticDatasetWriter
-from hapticlog.episode import Episode
+from hapticlog.episode import LIFT_FRAMES, Episode
 from hapticlog.errors import HapticlogError
 from hapticlog.record.recorder import RecordSummary, sigterm_as_interrupt
 from hapticlog.robots.factory import is_simulated, make_robot_from_spec
@@ -67,13 +67,13 @@ def record_demos(
     resume: bool = False,
     on_episode: Callable[[int, Episode, object], None] | None = None,
     prompt: Callable[[str], None] | None = None,
-    lift_frames: int | None = None,
+    lift_frames: int = LIFT_FRAMES,
 ) -> RecordSummary:
     """For each sponge, one episode: the standard exploration (frames 0-399), the lift clear of the
     sponge (`LIFT_FRAMES` frames, phase `transit`, recorded so that the actions are the arm's whole
     command history), then a kinaesthetic demonstration (2000 frames, `wipe`): 2440 frames, read back
-    as the protocol's 2400. Appends to an existing demo dataset. `lift_frames` is the previous study's
-    (hapticlog.study.config.STUDY_LIFT_FRAMES); by default hapticlog.episode.LIFT_FRAMES.
+    as the protocol's 2400. Appends to an existing demo dataset. `lift_frames` other than
+    hapticlog.episode.LIFT_FRAMES is the previous study's (hapticlog.study.config.STUDY_LIFT_FRAMES).
 
     A dataset holds one demonstration per sponge: a sponge it already holds is refused, unless
     `resume`, which skips those and records the rest (the way to finish an interrupted run).
@@ -83,7 +83,6 @@ def record_demos(
     sponge (mount it, then go), and the loop is always paced to 100 Hz.
     """
     from hapticlog.dataset.reader import HapticDataset
-    from hapticlog.episode import LIFT_FRAMES
     from hapticlog.record.demonstrator import DemonstratorConfig, check_wipe, demonstrate, record_kinaesthetic
     from hapticlog.record.exploration import explore
     from hapticlog.robots.pacing import PacedRobot
@@ -158,7 +157,7 @@ def record_demos(
                     exploration = explore(
                         PacedRobot(robot) if self_paced else robot,
                         record_lift=True,
-                        lift_frames=LIFT_FRAMES if lift_frames is None else lift_frames,
+                        lift_frames=lift_frames,
                     )
                     if not simulated and prompt is not None:
                         prompt("press Enter, then wipe the table in circles for 20 s (the arm goes compliant)")

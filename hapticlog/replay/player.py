@@ -175,11 +175,8 @@ def replay_motion(
     before: list[tuple[F64, dict[str, Any]]] = []  # the approach's frames: (commanded, measured)
     after: list[tuple[F64, dict[str, Any]]] = []  # the hold and lift, or the retreat
 
-    last = [start]  # the target sent last
-
     def send(target: F64, frames: list[tuple[F64, dict[str, Any]]] | None = None) -> dict[str, Any]:
         arm.send_action(xyz_action(target))
-        last[0] = target
         obs = arm.get_observation()
         measured_all.append(xyz(obs))
         if frames is not None:
@@ -213,17 +210,16 @@ def replay_motion(
         # after a force stop: hold, lift clear; after a complete playback: the retreat, a rise only
         lift_limits = limits if stop is not None else dataclasses.replace(limits, hold_frames=0)
         targets = hold_and_lift_targets(xyz(arm.get_observation()), lift_limits)
-        for target in bridged(last[0], targets, step_limit_of(robot)):  # within the arm's step limit
+        last = action[-1] if action else before[-1][0]  # the target sent last (the approach has >= 1 frame)
+        for target in bridged(last, targets, step_limit_of(robot)):  # within the arm's step limit
             send(target, after)
     played = Episode(np.array(force), np.array(state), np.array(action), np.full(len(force), _WIPE)) if force else None
-    # the approach has at least one frame (approach_path's min_frames)
     parts = (frames_episode(before, TRANSIT), played, frames_episode(after, TRANSIT) if after else None)
     recorded = Episode.concat([part for part in parts if part is not None])
-    n = len(force)
-    if n == 0:  # stopped during the approach: one frame so the result still holds an Episode
+    if played is None:  # stopped during the approach: one frame so the result still holds an Episode
         obs = arm.get_observation()
-        force, state, action = [[obs[k] for k in WRENCH_NAMES]], [xyz(obs)], [start]
-    episode = Episode(np.array(force), np.array(state), np.array(action), np.full(len(force), _WIPE))
+        played = Episode(np.array([[obs[k] for k in WRENCH_NAMES]]), xyz(obs)[None], start[None], np.array([_WIPE]))
+    episode = played
     jitter = arm.pacer.report() if isinstance(arm, PacedRobot) else None
     return ReplayResult(
         episode=episode,

@@ -36,6 +36,17 @@ def action_xyz(action: Any) -> npt.NDArray[np.float64]:
     return out
 
 
+def clip_step(
+    previous: npt.NDArray[np.float64], target: npt.NDArray[np.float64], limit: float
+) -> tuple[npt.NDArray[np.float64], float]:
+    """`target`, moved back along the line from `previous` to at most `limit` (m) from it (LeRobot's
+    `max_relative_target`, as its own arms clip), and the length of the step asked for."""
+    step = target - previous
+    length = float(np.linalg.norm(step))
+    clipped = previous + step * (limit / length) if length > limit else target
+    return clipped, length
+
+
 class NeedsNoCalibration:
     """LeRobot's calibration hooks for a device with nothing to calibrate: the simulated arm, the
     Franka FR3 (it knows its joint offsets), and the simulated demonstrator (a LeRobot teleoperator,

@@ -31,7 +31,7 @@ from lerobot.robots.robot import Robot
 
 from hapticlog.errors import HapticlogError
 from hapticlog.robots.contact import start_exploration
-from hapticlog.robots.protocol import action_xyz
+from hapticlog.robots.protocol import action_xyz, clip_step
 from hapticlog.robots.sim.arm import SimArm, SimArmConfig
 from hapticlog.sponges import SPONGE_NAMES, Sponge, parse_one_sponge
 
@@ -144,8 +144,7 @@ class PyBulletIiwa(SimArm, Robot):  # type: ignore[misc]  # LeRobot is untyped
         target = action_xyz(action)
         # after a connect or reset the arm holds its home position: the first step is measured from there
         previous = self.home_position if self._last_target is None else self._last_target
-        step = target - previous
-        length = float(np.linalg.norm(step))
+        target, length = clip_step(previous, target, limit)
         if length > limit:
             _log.warning(
                 "%s: a step of %.3f mm is longer than max_relative_target (%.3f mm); clipped",
@@ -153,7 +152,6 @@ class PyBulletIiwa(SimArm, Robot):  # type: ignore[misc]  # LeRobot is untyped
                 length * 1000,
                 limit * 1000,
             )
-            target = previous + step * (limit / length)
         sent = SimArm.send_action(self, dict(zip(("x", "y", "z"), target.tolist(), strict=True)))
         self._last_target = target
         return sent

@@ -57,7 +57,14 @@ from hapticlog.robots.franka_fr3.config_franka_fr3 import JOINT_TORQUE_LIMITS, R
 from hapticlog.robots.franka_fr3.faults import ArmFault, FrankyFaults, check_reachable, is_connection_loss, one_line
 from hapticlog.robots.franka_fr3.frames import ee_pose, face_position, sensor_to_base
 from hapticlog.robots.netft import NetFT, parse_address
-from hapticlog.robots.protocol import OBSERVATION_NAMES, ArmFeatures, Follower, NeedsNoCalibration, action_xyz
+from hapticlog.robots.protocol import (
+    OBSERVATION_NAMES,
+    ArmFeatures,
+    Follower,
+    NeedsNoCalibration,
+    action_xyz,
+    clip_step,
+)
 
 _POS = POSITION_NAMES
 _OBS = OBSERVATION_NAMES
@@ -189,10 +196,7 @@ class FrankaFR3(ArmFeatures, NeedsNoCalibration, Robot):  # type: ignore[misc]  
                 "(hapticlog: --execute) to move the arm"
             )
         previous = self._target if self._target is not None else self._measured_face()
-        step = target - previous
-        length = float(np.linalg.norm(step))
-        if length > self.config.max_relative_target:
-            target = previous + step * (self.config.max_relative_target / length)
+        target, _ = clip_step(previous, target, self.config.max_relative_target)
         self._ensure_tracker()
         import franky
 
